@@ -1,0 +1,140 @@
+"""The controller interface every reference policy follows (SPEC section 5).
+
+``Ctrl(scenario, **settings)``; ``reset()``; ``act(poses) -> {agent: motion}``;
+``plan(poses) -> Plan``; ``stats``. :meth:`Controller.act` wraps :meth:`Controller.plan`
+with timing and the safe fallback: when the plan fails, is infeasible or raises, every robot
+spins (motion 0, never displaced under multiplicative disturbances), the fallback is counted
+and the episode goes on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from abc import ABC, abstractmethod
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm_env.scenario import Scenario, load_scenario
+
+#: Statuses for which the plan's first motions are applied.
+APPLIED_STATUSES = ("optimal", "time_limit", "feasible")
+SAFE_MOTION = 0
+
+
+@dataclass
+class Plan:
+    """Result of one control step.
+
+    Attributes:
+        modes: ``(N, N_p)`` switching sequences (tube and greedy: ``(N, 1)`` first motions).
+        cost: objective value of the plan (``nan`` when there is none).
+        status: ``"optimal"``, ``"time_limit"`` (best found within the budget), ``"feasible"``,
+            ``"infeasible"``, ``"error"`` or ``"fallback"``.
+        predicted: ``(N, N_p + 1, 3)`` predicted poses of the plan, for plots (optional).
+        info: controller-specific extras (the tube's references, ...).
+    """
+
+    modes: np.ndarray
+    cost: float
+    status: str
+    predicted: np.ndarray | None = None
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def fallback(cls, n_robots: int, horizon: int = 1, status: str = "fallback", **info: Any) -> Plan:
+        """The safe plan: every robot spins for the whole horizon."""
+        return cls(np.full((n_robots, max(horizon, 1)), SAFE_MOTION, dtype=np.int64), float("nan"), status, info=info)
+
+
+@dataclass
+class ControllerStats:
+    """What a controller did over an episode: solve times (ms), statuses and fallbacks."""
+
+    solve_times_ms: list[float] = field(default_factory=list)
+    statuses: Counter = field(default_factory=Counter)
+    fallbacks: int = 0
+    errors: list[str] = field(default_factory=list)
+
+    def record(self, plan: Plan, elapsed_ms: float) -> None:
+        self.solve_times_ms.append(elapsed_ms)
+        self.statuses[plan.status] += 1
+        if plan.status not in APPLIED_STATUSES:
+            self.fallbacks += 1
+
+    def solve_time_summary(self) -> dict[str, float | None]:
+        """Median, 95th percentile and maximum solve time per control step (ms)."""
+        if not self.solve_times_ms:
+            return {"median": None, "p95": None, "max": None}
+        t = np.asarray(self.solve_times_ms)
+        return {
+            "median": float(np.median(t)),
+            "p95": float(np.percentile(t, 95)),
+            "max": float(t.max()),
+        }
+
+
+def build_settings(cls: type, controller: str, scenario: Scenario, overrides: dict[str, Any]) -> Any:
+    """Settings dataclass ``cls`` from ``[controllers.<controller>]`` updated by ``overrides``.
+
+    ``None`` values in ``overrides`` mean "not given" (CLI flags left unset).
+
+    Raises:
+        ValueError: an unknown setting (naming it, the controller and the valid names) or a
+            value the dataclass rejects.
+    """
+    names = {f.name for f in dataclasses.fields(cls)}
+    merged = scenario.controller_settings(controller)
+    merged.update({k: v for k, v in overrides.items() if v is not None})
+    for key in merged:
+        if key not in names:
+            raise ValueError(f"{controller}: unknown setting {key!r}; expected one of {sorted(names)}")
+    return cls(**merged)
+
+
+class Controller(ABC):
+    """Base class of the reference policies: scenario, agents, stats and the safe fallback."""
+
+    #: Name used by ``swarm-eval --controller`` and in the JSON.
+    name: str = "controller"
+
+    def __init__(self, scenario: Scenario | str | Path) -> None:
+        self.scenario = load_scenario(scenario)
+        self.agents = [f"robot_{i}" for i in range(self.scenario.n_robots)]
+        self.stats = ControllerStats()
+        self.last_plan: Plan | None = None
+
+    @property
+    def settings_dict(self) -> dict[str, Any]:
+        """The controller's settings as plain data, for the evaluator's JSON."""
+        settings = getattr(self, "settings", None)
+        return dataclasses.asdict(settings) if dataclasses.is_dataclass(settings) else {}
+
+    def reset(self) -> None:
+        """Forget the episode: statistics and any warm start."""
+        self.stats = ControllerStats()
+        self.last_plan = None
+
+    @abstractmethod
+    def plan(self, poses: np.ndarray) -> Plan:
+        """Solve the control problem at ``poses`` (``(N, 3)``, as ``env.state()``)."""
+
+    def act(self, poses: np.ndarray) -> dict[str, int]:
+        """Motion of each robot for this step, never raising: failures spin and are counted."""
+        poses = np.asarray(poses, dtype=np.float64)
+        start = time.perf_counter()
+        try:
+            plan = self.plan(poses)
+        except Exception as err:  # noqa: BLE001 - a failed solve must not end the episode
+            self.stats.errors.append(f"{type(err).__name__}: {err}")
+            plan = Plan.fallback(len(poses), status="error")
+        elapsed_ms = (time.perf_counter() - start) * 1e3
+        self.stats.record(plan, elapsed_ms)
+        if plan.status not in APPLIED_STATUSES:
+            plan = dataclasses.replace(plan, modes=np.full_like(plan.modes, SAFE_MOTION))
+        self.last_plan = plan
+        return {agent: int(plan.modes[i, 0]) for i, agent in enumerate(self.agents)}

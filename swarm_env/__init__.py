@@ -1,0 +1,18 @@
+"""swarm_env: collision-free parking of switched differential wheeled robots.
+
+A PettingZoo ParallelEnv (:func:`parallel_env`) over the seed's switched robot model, the
+scenario format and its validator (:func:`load_scenario`), and the pure vectorised model
+functions the controllers share (:mod:`swarm_env.dynamics`, :mod:`swarm_env.geometry`).
+"""
+
+from swarm_env.dynamics import Disturbance
+from swarm_env.scenario import RobotModel, Scenario, builtin_scenarios, load_scenario, random_scenario
+
+__all__ = [
+    "Disturbance",
+    "RobotModel",
+    "Scenario",
+    "builtin_scenarios",
+    "load_scenario",
+    "random_scenario",
+]

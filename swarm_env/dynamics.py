@@ -1,0 +1,179 @@
+"""Robot kinematics: the motion table, the exact step of eq. (8) and the disturbances.
+
+Everything here is a pure numpy function over arrays whose leading axes are free
+(robots, switching sequences, episodes); the last axis of a pose is ``(x, y, theta)``.
+The environment, the batched simulator, every controller and the evaluator call these
+functions, so each equation of the seed exists exactly once in the code base.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Below this |omega| (rad/s) the arc of eq. (8) is replaced by its straight-line limit.
+_OMEGA_EPS = 1e-12
+
+
+def motion_table(
+    wheels: np.ndarray, v_max: float, wheel_base: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Linear and angular speed of each motion from its wheel speeds, eq. (1).
+
+    Args:
+        wheels: ``(M, 2)`` wheel speeds ``[left, right]`` as fractions of ``v_max``.
+        v_max: maximum wheel linear speed (m/s).
+        wheel_base: inter-wheel distance ``d_iw`` (m).
+
+    Returns:
+        ``(v, omega)``, two ``(M,)`` arrays in m/s and rad/s.
+    """
+    wheels = np.asarray(wheels, dtype=np.float64) * v_max  # (M, 2)
+    v_l, v_r = wheels[:, 0], wheels[:, 1]
+    return (v_r + v_l) / 2.0, (v_r - v_l) / wheel_base
+
+
+def step(poses: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
+    """Exact discretisation of the unicycle under a constant motion, eq. (8).
+
+    Args:
+        poses: ``(..., 3)`` poses ``(x, y, theta)``.
+        v: linear speed, broadcastable to ``poses.shape[:-1]``.
+        omega: angular speed, broadcastable to ``poses.shape[:-1]``.
+        dt: sampling time ``T`` (s).
+
+    Returns:
+        ``(..., 3)`` poses one sampling time later (heading not wrapped).
+    """
+    x, y, theta = poses[..., 0], poses[..., 1], poses[..., 2]
+    v = np.asarray(v, dtype=np.float64)
+    omega = np.asarray(omega, dtype=np.float64)
+    theta_next = theta + dt * omega
+    turning = np.abs(omega) > _OMEGA_EPS
+    safe_omega = np.where(turning, omega, 1.0)
+    dx = np.where(turning, v * (np.sin(theta_next) - np.sin(theta)) / safe_omega, v * dt * np.cos(theta))
+    dy = np.where(turning, v * (np.cos(theta) - np.cos(theta_next)) / safe_omega, v * dt * np.sin(theta))
+    return np.stack(np.broadcast_arrays(x + dx, y + dy, theta_next), axis=-1)
+
+
+DISTURBANCE_KINDS = ("none", "multiplicative", "additive")
+DISTRIBUTIONS = ("bounded", "gaussian")
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """Disturbance acting on the simulated robots (SPEC section 2).
+
+    Attributes:
+        kind: ``"none"``, ``"multiplicative"`` (eq. 5/6) or ``"additive"`` (eq. 7).
+        distribution: ``"bounded"`` (uniform in a disc) or ``"gaussian"`` (std = magnitude / 3).
+        magnitude: disc radius; relative for multiplicative, m/s for additive.
+        heading: relative heading disturbance ``d3`` bound (uniform in ``[-heading, heading]``,
+            or std ``heading / 3`` when gaussian); 0 disables it.
+    """
+
+    kind: str = "none"
+    distribution: str = "bounded"
+    magnitude: float = 0.4
+    heading: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in DISTURBANCE_KINDS:
+            raise ValueError(f"disturbance.kind: unknown kind {self.kind!r}; expected one of {DISTURBANCE_KINDS}")
+        if self.distribution not in DISTRIBUTIONS:
+            raise ValueError(
+                f"disturbance.distribution: unknown distribution {self.distribution!r}; "
+                f"expected one of {DISTRIBUTIONS}"
+            )
+        for name in ("magnitude", "heading"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+                raise ValueError(f"disturbance.{name}: expected a finite number, got {value!r}")
+            if value < 0:
+                raise ValueError(f"disturbance.{name}: must be >= 0, got {value!r}")
+
+    @property
+    def active(self) -> bool:
+        """Whether the simulator needs random numbers at all."""
+        return self.kind != "none" and (self.magnitude > 0 or self.heading > 0)
+
+    def displacement_bound(self, v: np.ndarray, dt: float) -> np.ndarray:
+        """Per-motion bound ``D_M`` (m per step) on the position error, ``(M,)``.
+
+        Multiplicative: ``magnitude * |v_sigma| * T`` (0 for a motion that does not move,
+        the seed's ``sigma(k) D_M``); additive: ``magnitude * T`` in every motion.
+        Gaussian distributions return the 3-sigma value.
+        """
+        v = np.abs(np.asarray(v, dtype=np.float64))
+        if self.kind == "multiplicative":
+            return self.magnitude * v * dt
+        if self.kind == "additive":
+            return np.full_like(v, self.magnitude * dt)
+        return np.zeros_like(v)
+
+    def variance(self, v: np.ndarray, dt: float) -> np.ndarray:
+        """Per-motion, per-axis position variance ``Sigma_D`` added in one step, ``(M,)``.
+
+        Gaussian: ``(magnitude / 3 * |v_sigma| * T)^2`` (multiplicative) or
+        ``(magnitude / 3 * T)^2`` (additive). A bounded disc of radius ``r`` has per-axis
+        variance ``r^2 / 4``.
+        """
+        bound = self.displacement_bound(v, dt)
+        if self.distribution == "gaussian":
+            return (bound / 3.0) ** 2
+        return bound**2 / 4.0
+
+
+def draw_noise(rng: np.random.Generator, shape: tuple[int, ...], distribution: str) -> np.ndarray:
+    """Unit noise for ``shape`` robot-steps, ``shape + (3,)``: ``(d1, d2)`` and ``d3``.
+
+    Bounded: ``(d1, d2)`` uniform in the unit disc, ``d3`` uniform in ``[-1, 1]``.
+    Gaussian: three independent ``N(0, 1/9)`` values (so that ``magnitude`` is 3 sigma).
+    Scaling by the magnitudes happens in :func:`disturbed_step`.
+    """
+    if distribution == "gaussian":
+        return rng.standard_normal(shape + (3,)) / 3.0
+    u = rng.random(shape + (3,))
+    radius = np.sqrt(u[..., 0])
+    angle = 2.0 * np.pi * u[..., 1]
+    return np.stack([radius * np.cos(angle), radius * np.sin(angle), 2.0 * u[..., 2] - 1.0], axis=-1)
+
+
+def disturbed_step(
+    poses: np.ndarray,
+    v: np.ndarray,
+    omega: np.ndarray,
+    dt: float,
+    disturbance: Disturbance,
+    noise: np.ndarray | None,
+) -> np.ndarray:
+    """One simulated step under the disturbance models of SPEC section 2.
+
+    Args:
+        poses: ``(..., 3)`` current poses.
+        v, omega: speeds of the applied motions, broadcastable to ``poses.shape[:-1]``.
+        dt: sampling time (s).
+        disturbance: the disturbance model.
+        noise: ``(..., 3)`` unit noise from :func:`draw_noise` (ignored when inactive).
+
+    Returns:
+        ``(..., 3)`` next poses.
+    """
+    nominal = step(poses, v, omega, dt)
+    if not disturbance.active or noise is None:
+        return nominal
+    delta = nominal[..., :2] - poses[..., :2]  # (..., 2)
+    d = disturbance.magnitude * noise[..., :2]
+    if disturbance.kind == "multiplicative":
+        delta_perp = np.stack([-delta[..., 1], delta[..., 0]], axis=-1)
+        position = poses[..., :2] + (1.0 + d[..., :1]) * delta + d[..., 1:2] * delta_perp
+    else:  # additive, eq. (7): an external push, present in every motion
+        position = nominal[..., :2] + dt * d
+    theta = poses[..., 2] + (1.0 + disturbance.heading * noise[..., 2]) * dt * np.asarray(omega)
+    return np.concatenate([position, theta[..., None]], axis=-1)
+
+
+def wrap_angle(theta: np.ndarray) -> np.ndarray:
+    """Heading wrapped to ``[-pi, pi)``."""
+    return (np.asarray(theta) + np.pi) % (2.0 * np.pi) - np.pi

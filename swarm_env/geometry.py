@@ -1,0 +1,101 @@
+"""Collision, clearance and the polytope approximation of eq. (10) (SPEC section 3).
+
+The true geometry (discs) decides collisions in the environment and in every metric; the
+polytope, a regular ``n``-gon circumscribing a disc, is what the controllers constrain.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def robot_clearances(positions: np.ndarray, robot_radius: float) -> np.ndarray:
+    """Pairwise robot clearances ``|p_i - p_j| - 2 R_rob``.
+
+    Args:
+        positions: ``(..., N, 2)`` robot centres.
+        robot_radius: ``R_rob`` (m).
+
+    Returns:
+        ``(..., N, N)`` clearances, ``+inf`` on the diagonal.
+    """
+    diff = positions[..., :, None, :] - positions[..., None, :, :]  # (..., N, N, 2)
+    dist = np.sqrt(np.einsum("...k,...k->...", diff, diff))
+    clearance = dist - 2.0 * robot_radius
+    n = positions.shape[-2]
+    clearance[..., np.arange(n), np.arange(n)] = np.inf
+    return clearance
+
+
+def obstacle_clearances(
+    positions: np.ndarray, centers: np.ndarray, radii: np.ndarray, robot_radius: float
+) -> np.ndarray:
+    """Robot-obstacle clearances ``|p_i - c| - R_obs - R_rob``.
+
+    Args:
+        positions: ``(..., N, 2)`` robot centres.
+        centers: ``(K, 2)`` obstacle centres.
+        radii: ``(K,)`` obstacle radii.
+        robot_radius: ``R_rob`` (m).
+
+    Returns:
+        ``(..., N, K)`` clearances.
+    """
+    diff = positions[..., :, None, :] - centers  # (..., N, K, 2)
+    return np.sqrt(np.einsum("...k,...k->...", diff, diff)) - radii - robot_radius
+
+
+def min_clearances(
+    positions: np.ndarray, centers: np.ndarray, radii: np.ndarray, robot_radius: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Smallest robot-robot and robot-obstacle clearance of each robot, two ``(..., N)`` arrays.
+
+    ``+inf`` where there is no other robot or no obstacle. A negative value is a collision.
+    """
+    robots = robot_clearances(positions, robot_radius).min(axis=-1)
+    if len(radii) == 0:
+        return robots, np.full(positions.shape[:-1], np.inf)
+    return robots, obstacle_clearances(positions, centers, radii, robot_radius).min(axis=-1)
+
+
+def face_normals(n_faces: int) -> np.ndarray:
+    """Unit normals ``h_j = [cos(2 pi j / n), sin(2 pi j / n)]`` of the ``n``-gon, ``(n, 2)``."""
+    if isinstance(n_faces, bool) or not isinstance(n_faces, (int, np.integer)) or n_faces < 3:
+        raise ValueError(f"faces: a polytope needs an integer number of faces >= 3, got {n_faces!r}")
+    angles = 2.0 * np.pi * np.arange(n_faces) / n_faces
+    return np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+
+
+def polytope_offsets(centers: np.ndarray, rho: np.ndarray | float, normals: np.ndarray) -> np.ndarray:
+    """Offsets ``S_j = h_j . c + rho`` of eq. (10), ``(..., n)`` for ``centers`` ``(..., 2)``."""
+    return centers @ normals.T + np.asarray(rho)[..., None]
+
+
+def polytope_margin(
+    points: np.ndarray, centers: np.ndarray, rho: np.ndarray | float, normals: np.ndarray
+) -> np.ndarray:
+    """Signed distance-like margin of ``points`` outside the polytope, eq. (10).
+
+    ``max_j (h_j . p - S_j)``: the point is outside the ``n``-gon circumscribing the disc of
+    radius ``rho`` around ``c`` (safe, "at least one inequality satisfied") exactly when the
+    margin is ``>= 0``; a tightened constraint (eq. 14, 18) asks for ``>= margin``.
+
+    Args:
+        points: ``(..., 2)`` positions.
+        centers: ``(..., 2)`` polytope centres (broadcast against ``points``).
+        rho: radius of the circumscribed disc, broadcastable to the leading shape.
+        normals: ``(n, 2)`` from :func:`face_normals`.
+
+    Returns:
+        ``(...)`` margins.
+    """
+    return ((points - centers) @ normals.T).max(axis=-1) - np.asarray(rho)
+
+
+def polygon_vertices(center: np.ndarray, rho: float, normals: np.ndarray) -> np.ndarray:
+    """Vertices of the ``n``-gon of eq. (10), ``(n, 2)``, for drawing and tests."""
+    n = len(normals)
+    half = np.pi / n
+    circumradius = rho / np.cos(half)
+    angles = 2.0 * np.pi * np.arange(n) / n + half
+    return np.asarray(center) + circumradius * np.stack([np.cos(angles), np.sin(angles)], axis=-1)
