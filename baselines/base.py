@@ -15,7 +15,7 @@ from abc import ABC, abstractmethod
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -101,6 +101,8 @@ class Controller(ABC):
 
     #: Name used by ``swarm-eval --controller`` and in the JSON.
     name: str = "controller"
+    #: The frozen settings dataclass of the controller (what ``swarm-eval`` flags may set).
+    settings_class: ClassVar[type]
 
     def __init__(self, scenario: Scenario | str | Path) -> None:
         self.scenario = load_scenario(scenario)

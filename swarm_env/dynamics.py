@@ -16,9 +16,7 @@ import numpy as np
 _OMEGA_EPS = 1e-12
 
 
-def motion_table(
-    wheels: np.ndarray, v_max: float, wheel_base: float
-) -> tuple[np.ndarray, np.ndarray]:
+def motion_table(wheels: np.ndarray, v_max: float, wheel_base: float) -> tuple[np.ndarray, np.ndarray]:
     """Linear and angular speed of each motion from its wheel speeds, eq. (1).
 
     Args:
@@ -83,8 +81,7 @@ class Disturbance:
             raise ValueError(f"disturbance.kind: unknown kind {self.kind!r}; expected one of {DISTURBANCE_KINDS}")
         if self.distribution not in DISTRIBUTIONS:
             raise ValueError(
-                f"disturbance.distribution: unknown distribution {self.distribution!r}; "
-                f"expected one of {DISTRIBUTIONS}"
+                f"disturbance.distribution: unknown distribution {self.distribution!r}; expected one of {DISTRIBUTIONS}"
             )
         for name in ("magnitude", "heading"):
             value = getattr(self, name)

@@ -25,8 +25,17 @@ from swarm_env.dynamics import Disturbance, motion_table
 CONTROLLER_NAMES = ("nominal", "robust", "stochastic", "tube", "greedy", "ppo")
 
 _TOP_KEYS = {
-    "name", "description", "dt", "max_steps", "goal_tolerance", "arena",
-    "robot", "robots", "obstacles", "disturbance", "controllers",
+    "name",
+    "description",
+    "dt",
+    "max_steps",
+    "goal_tolerance",
+    "arena",
+    "robot",
+    "robots",
+    "obstacles",
+    "disturbance",
+    "controllers",
 }
 _REQUIRED_TOP = ("name", "dt", "max_steps", "goal_tolerance", "robot", "robots")
 _ROBOT_KEYS = ("radius", "wheel_base", "wheel_radius", "v_max", "motions")
@@ -134,9 +143,7 @@ class Scenario:
                 "v_max": self.robot.v_max,
                 "motions": [list(m) for m in self.robot.motions],
             },
-            "robots": [
-                {"start": s.tolist(), "goal": g.tolist()} for s, g in zip(self.starts, self.goals, strict=True)
-            ],
+            "robots": [{"start": s.tolist(), "goal": g.tolist()} for s, g in zip(self.starts, self.goals, strict=True)],
             "obstacles": [
                 {"center": c.tolist(), "radius": float(r)}
                 for c, r in zip(self.obstacle_centers, self.obstacle_radii, strict=True)
@@ -319,9 +326,19 @@ def scenario_from_dict(raw: dict[str, Any], source: str = "<dict>") -> Scenario:
         arena = _bounding_arena(starts_arr, goals_arr, centers_arr, radii_arr)
 
     return Scenario(
-        name=name, dt=dt, max_steps=max_steps, goal_tolerance=goal_tolerance, robot=robot,
-        starts=starts_arr, goals=goals_arr, obstacle_centers=centers_arr, obstacle_radii=radii_arr,
-        disturbance=disturbance, arena=arena, controllers=controllers, description=description,
+        name=name,
+        dt=dt,
+        max_steps=max_steps,
+        goal_tolerance=goal_tolerance,
+        robot=robot,
+        starts=starts_arr,
+        goals=goals_arr,
+        obstacle_centers=centers_arr,
+        obstacle_radii=radii_arr,
+        disturbance=disturbance,
+        arena=arena,
+        controllers=controllers,
+        description=description,
         source=source,
     )
 
@@ -404,7 +421,13 @@ def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
     return scenario_from_dict(raw, source=str(path))
 
 
-_RANDOM_KEYS = {"N": "n_robots", "obstacles": "n_obstacles", "seed": "seed", "arena": "arena_size", "spacing": "min_spacing"}
+_RANDOM_KEYS = {
+    "N": "n_robots",
+    "obstacles": "n_obstacles",
+    "seed": "seed",
+    "arena": "arena_size",
+    "spacing": "min_spacing",
+}
 
 
 def _parse_random_name(text: str) -> dict[str, Any]:

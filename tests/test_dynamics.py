@@ -27,7 +27,7 @@ def test_motion_table_matches_spec_table():
 
 def test_motion_zero_never_moves_the_centre():
     poses = np.array([[0.3, -1.2, 0.0], [5.0, 2.0, 2.5]])
-    for k in range(50):
+    for _ in range(50):
         poses = step(poses, V[0], OMEGA[0], DT)
     np.testing.assert_array_equal(poses[:, :2], [[0.3, -1.2], [5.0, 2.0]])
     assert poses[0, 2] == pytest.approx(50 * DT * OMEGA[0])
@@ -57,7 +57,9 @@ def test_heading_after_k_steps_and_chord_length():
 
 def test_straight_line_limit_for_zero_omega():
     pose = step(np.array([1.0, 2.0, math.pi / 3]), 0.5, 0.0, 0.2)
-    np.testing.assert_allclose(pose, [1.0 + 0.1 * math.cos(math.pi / 3), 2.0 + 0.1 * math.sin(math.pi / 3), math.pi / 3])
+    np.testing.assert_allclose(
+        pose, [1.0 + 0.1 * math.cos(math.pi / 3), 2.0 + 0.1 * math.sin(math.pi / 3), math.pi / 3]
+    )
     near = step(np.array([1.0, 2.0, math.pi / 3]), 0.5, 1e-9, 0.2)
     np.testing.assert_allclose(near, pose, atol=1e-9)
 

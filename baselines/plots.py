@@ -1,0 +1,89 @@
+"""Figures of closed-loop episodes in the seed's style, and animations.
+
+Drawing of the scene itself (robots, obstacles, goals, tubes, horizon) lives once in
+:func:`swarm_env.render.draw_scene`; this module lays out episodes on top of it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
+
+from baselines.evaluate import Episode  # noqa: E402
+from swarm_env.render import draw_scene  # noqa: E402
+from swarm_env.scenario import Scenario  # noqa: E402
+
+
+def _episode_title(title: str | None, episode: Episode) -> str:
+    record = episode.record
+    outcome = f"parked at step {record['parked_step']}" if record["parked_step"] is not None else "not parked"
+    extra = f", {record['collisions']} collision steps" if record["collisions"] else ", no collision"
+    return f"{title + ': ' if title else ''}{outcome}{extra}"
+
+
+def plot_episode(
+    episode: Episode, scenario: Scenario, path: str | Path, title: str | None = None, tube_radius: float | None = None
+) -> Path:
+    """Draw the final state of ``episode``, its trails and its last plan, and save it (PNG/PDF/SVG)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(6.4, 6.4), dpi=120)
+    plan = episode.last_plan
+    references = episode.references[-1] if episode.references is not None else None
+    draw_scene(
+        ax,
+        scenario,
+        episode.trajectory[-1],
+        trails=episode.trajectory,
+        references=references,
+        tube_radius=tube_radius,
+        predicted=plan.predicted if plan is not None else None,
+        title=_episode_title(title, episode),
+    )
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def animate_episode(
+    episode: Episode,
+    scenario: Scenario,
+    path: str | Path,
+    title: str | None = None,
+    tube_radius: float | None = None,
+    frames: int = 120,
+    fps: int = 20,
+) -> Path:
+    """Write an animated GIF of ``episode`` (``frames`` evenly spaced snapshots)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(5, 5), dpi=80)
+    n_steps = len(episode.trajectory)
+    indices = sorted({round(i * (n_steps - 1) / max(frames - 1, 1)) for i in range(frames)})
+
+    def frame(k: int) -> None:
+        ax.clear()
+        t = indices[k]
+        references = None
+        if episode.references is not None and len(episode.references):
+            references = episode.references[min(t, len(episode.references) - 1)]
+        draw_scene(
+            ax,
+            scenario,
+            episode.trajectory[t],
+            trails=episode.trajectory[: t + 1],
+            references=references,
+            tube_radius=tube_radius,
+            title=f"{title + ': ' if title else ''}step {t}",
+        )
+
+    animation = FuncAnimation(fig, frame, frames=len(indices))
+    animation.save(path, writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return path
