@@ -1,0 +1,145 @@
+"""The closed-loop runner, its metrics and the swarm-eval command."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from baselines.base import Controller, Plan
+from baselines.cli import main as swarm_eval
+from baselines.evaluate import constraint_violations, evaluate, run_episode
+from baselines.greedy import GreedyController
+from swarm_env import load_scenario
+from swarm_env.dynamics import step
+from swarm_env.geometry import min_clearances
+from swarm_env.scenario import scenario_from_dict
+
+REQUIRED_EPISODE_KEYS = {
+    "seed", "success", "steps", "parked_step", "final_distance", "collisions", "min_robot_clearance",
+    "min_obstacle_clearance", "fallbacks", "solve_time_ms",
+}
+REQUIRED_SUMMARY_KEYS = {
+    "episodes", "success_rate", "collision_rate", "median_parked_step", "solve_time_ms_median", "solve_time_ms_p95",
+}
+
+
+def _lone_robot(goal=(0.4, 0.3), obstacles=()):
+    raw = load_scenario("thesis").to_dict()
+    raw.update(
+        name="lone",
+        robots=[{"start": [0.0, 0.0, 0.0], "goal": list(goal)}],
+        obstacles=[{"center": list(c), "radius": r} for c, r in obstacles],
+        max_steps=400,
+        controllers={},
+    )
+    del raw["arena"]
+    return scenario_from_dict(raw, "lone")
+
+
+def test_greedy_parks_a_lone_robot_and_the_record_matches_the_trajectory():
+    scenario = _lone_robot()
+    result, runs = evaluate(GreedyController(scenario), scenario, episodes=1, show_progress=False)
+    record = result["episodes"][0]
+    assert REQUIRED_EPISODE_KEYS <= set(record) and REQUIRED_SUMMARY_KEYS <= set(result["summary"])
+    assert result["schema"] == "swarm-eval/1" and result["controller"] == "greedy"
+    assert record["success"] and record["parked_step"] == record["steps"]
+    traj = runs[0].trajectory
+    assert traj.shape == (record["steps"] + 1, 1, 3)
+    # the trajectory is the exact step of eq. (8) under the recorded motions: replay it
+    dist = np.linalg.norm(traj[-1, 0, :2] - scenario.goals[0])
+    assert dist <= scenario.goal_tolerance
+    assert record["final_distance"][0] == pytest.approx(dist, abs=1e-4)
+    for t in range(len(traj) - 1):
+        moved = [step(traj[t], scenario.robot.v[m], scenario.robot.omega[m], scenario.dt) for m in range(2)]
+        assert any(np.array_equal(traj[t + 1], p) for p in moved)
+
+
+def test_clearances_and_collisions_are_measured_on_the_true_geometry():
+    # an obstacle right on the greedy path: the collision-unaware law drives through it
+    scenario = _lone_robot(goal=(0.8, 0.0), obstacles=[((0.4, -0.05), 0.1)])
+    result, runs = evaluate(GreedyController(scenario), scenario, show_progress=False)
+    record = result["episodes"][0]
+    traj = runs[0].trajectory
+    _, obstacle = min_clearances(traj[1:, :, :2], scenario.obstacle_centers, scenario.obstacle_radii, 0.055)
+    assert record["min_obstacle_clearance"] == pytest.approx(obstacle.min(), abs=1e-4)
+    assert record["collisions"] == int((obstacle < 0).any(axis=1).sum())
+    assert record["min_robot_clearance"] is None  # one robot: no pair
+    if record["collisions"]:
+        assert not record["success"]
+
+
+class _Exploding(Controller):
+    name = "exploding"
+    settings_class = object
+
+    def plan(self, poses):
+        raise RuntimeError("solver died")
+
+
+class _Infeasible(Controller):
+    name = "infeasible"
+    settings_class = object
+
+    def plan(self, poses):
+        return Plan(np.ones((len(poses), 3), dtype=np.int64), float("nan"), "infeasible")
+
+
+@pytest.mark.parametrize("cls", [_Exploding, _Infeasible])
+def test_failures_fall_back_to_spinning_and_are_counted(cls):
+    scenario = load_scenario("thesis").with_overrides(disturbance="multiplicative", max_steps=30)
+    episode = run_episode(cls(scenario), scenario, seed=0)
+    assert episode.record["fallbacks"] == 30
+    # spinning under multiplicative disturbance never displaces a robot
+    np.testing.assert_array_equal(episode.trajectory[-1][:, :2], scenario.starts[:, :2])
+    if cls is _Exploding:
+        assert episode.record["errors"] == ["RuntimeError: solver died"]
+
+
+def test_constraint_violation_is_the_polytope_event():
+    scenario = load_scenario("thesis")
+    c = scenario.obstacle_centers[0]
+    # inside the octagon's corner region but outside the disc: a violation of eq. (10) only
+    corner = c + 0.205 / np.cos(np.pi / 8) * 0.99 * np.array([np.cos(np.pi / 8), np.sin(np.pi / 8)])
+    far = np.array([-2.0, 1.5])
+    far2 = np.array([1.5, -2.0])
+    flags = constraint_violations(np.array([corner, far, far2]), scenario, faces=8)
+    assert flags.tolist() == [True, False, False]
+    assert np.linalg.norm(corner - c) > 0.205
+
+
+def test_swarm_eval_writes_the_json_of_spec_section_6(tmp_path, capsys):
+    out = tmp_path / "greedy.json"
+    code = swarm_eval(["--controller", "greedy", "--scenario", "thesis", "--max-steps", "40", "--json", str(out)])
+    assert code == 0
+    data = json.loads(out.read_text())
+    assert data["schema"] == "swarm-eval/1" and data["scenario"] == "thesis"
+    assert data["disturbance"]["kind"] == "none" and len(data["episodes"]) == 1
+    assert data["episodes"][0]["steps"] == 40
+    assert "| greedy |" in capsys.readouterr().out
+
+
+def test_swarm_eval_reports_bad_input_clearly(capsys):
+    assert swarm_eval(["--controller", "lqr"]) == 2
+    assert "unknown controller 'lqr'" in capsys.readouterr().err
+    assert swarm_eval(["--controller", "greedy", "--horizon", "5"]) == 2
+    assert "greedy: unknown setting 'horizon'" in capsys.readouterr().err
+    assert swarm_eval(["--controller", "greedy", "--scenario", "nowhere"]) == 2
+    assert swarm_eval(["--controller", "greedy", "--magnitude", "-1", "--disturbance", "additive"]) == 2
+    assert "disturbance.magnitude" in capsys.readouterr().err
+    assert swarm_eval(["--controller", "greedy", "--episodes", "0"]) == 2
+    assert "episodes" in capsys.readouterr().err
+
+
+def test_swarm_eval_console_script_runs_as_a_user_would(tmp_path):
+    plot = tmp_path / "fig.png"
+    proc = subprocess.run(
+        [sys.executable, "-m", "baselines.cli", "--controller", "greedy", "--episodes", "2",
+         "--disturbance", "additive", "--distribution", "gaussian", "--magnitude", "0.05",
+         "--max-steps", "30", "--plot", str(plot)],
+        capture_output=True, text=True, check=False, timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert plot.stat().st_size > 10_000
+    assert "Warning" not in proc.stderr
