@@ -6,8 +6,8 @@ functions the controllers share (:mod:`swarm_env.dynamics`, :mod:`swarm_env.geom
 """
 
 from swarm_env.dynamics import Disturbance
+from swarm_env.parking_v0 import env, parallel_env, raw_env
 from swarm_env.scenario import RobotModel, Scenario, builtin_scenarios, load_scenario, random_scenario
-from swarm_env.parking_v0 import env, parallel_env, raw_env  # noqa: E402  (after the model it builds on)
 
 __all__ = [
     "env",

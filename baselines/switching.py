@@ -1,0 +1,595 @@
+"""The switching MPC family of SPEC 5.1-5.3 on one exact engine.
+
+Decision: the switching sequences ``sigma_i(0..N_p-1)`` of all robots; cost: the sum over
+robots and prediction steps ``k = 1..N_p`` of a stage cost; constraints: the polytopes of
+eq. (10) around obstacles and around the other robots' predicted positions, tightened by a
+margin, at ``k = 1..N_p``. The three controllers differ only by the strategy objects of
+:mod:`baselines.strategies` (uncertainty propagation, stage cost, margin).
+
+How the exact joint optimum is found (the integer program is solved, not approximated):
+
+1. **All sequences at once.** The ``M^(N_p / b)`` sequences of one robot (``b`` = move
+   blocking) form a table ``(S, N_p)`` built once. Eq. (8) commutes with rotations about
+   the robot's position, so :func:`swarm_env.dynamics.step` is called once, at heading 0,
+   for the whole table; at run time every robot's ``(S, N_p)`` predicted positions are that
+   table rotated by its heading and shifted to its position (one broadcast, no loop over
+   sequences). Uncertainty tables (``R_t``, ``Sigma``) depend on the sequence only and are
+   built once too.
+2. **Per-robot part.** Stage costs and obstacle feasibility of every sequence of every
+   robot, with :func:`swarm_env.geometry.polytope_margin`; obstacles that no sequence can
+   reach (a bound from the reachable disc, the ``n``-gon's inradius and the largest margin)
+   are skipped: the pruning never changes the optimum.
+3. **Coupling.** Two robots are coupled when their horizon-reachable discs, grown by the
+   polytope and the largest pair margin, can meet; connected components (union-find) are
+   solved independently, a lone robot by one ``argmin``.
+4. **Coupled groups**: depth-first branch-and-bound over each robot's feasible sequences
+   sorted by cost, with forward checking: choosing a sequence for one robot filters the
+   candidate lists of its coupled neighbours in one vectorised pair check, and the bound is
+   the partial cost plus the cheapest surviving candidate of every robot still to assign.
+   Nodes are expanded in increasing cost, so a node whose bound reaches the incumbent ends
+   its whole level. A MILP (one-hot selection, big-M face binaries, cvxpy + HiGHS) solves the
+   same program; it is kept in ``benchmarks/mpc_solve_time.py`` as the peer, being two to
+   three orders of magnitude slower per step.
+
+Pair convention: the pair constraint of robots ``i, j`` at step ``k`` asks ``p_i(k)`` to be
+outside the ``n``-gon around ``p_j(k)`` **and** ``p_j(k)`` outside the ``n``-gon around
+``p_i(k)`` (``rho = 2 R_rob``). For an even ``n`` the ``n``-gon is centrally symmetric and the
+two are the same inequality; for an odd ``n`` this keeps the constraint symmetric in ``i, j``.
+
+Recursive feasibility: constraints start at ``k = 1`` and the all-spin sequence keeps every
+position with zero added uncertainty under the multiplicative model, so it is feasible
+whenever the current positions satisfy the untightened constraints; the robust margin of
+eq. (14) keeps the true positions there under bounded multiplicative disturbances.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines.base import Controller, Plan, build_settings
+from baselines.guide import GeodesicGuide
+from baselines.strategies import (
+    QUANTILES,
+    BallMargin,
+    BallPropagation,
+    ChanceMargin,
+    ExpectedCost,
+    Margin,
+    Propagation,
+    StageCost,
+    VariancePropagation,
+    WorstCaseCost,
+)
+from swarm_env.dynamics import step
+from swarm_env.geometry import face_normals, polytope_margin
+from swarm_env.scenario import Scenario, load_scenario
+
+#: Largest number of switching sequences per robot the engine enumerates.
+MAX_SEQUENCES = 1 << 16
+#: Slack of the pruning bounds (m), far above rounding and far below any geometry.
+_PRUNE_TOL = 1e-9
+
+
+def _check_int(name: str, value: Any, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise ValueError(f"{name}: expected an integer >= {low}, got {value!r}")
+
+
+def _check_number(name: str, value: Any, *, positive: bool = False) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{name}: expected a finite number, got {value!r}")
+    if value < 0 or (positive and value == 0):
+        raise ValueError(f"{name}: must be {'> 0' if positive else '>= 0'}, got {value!r}")
+
+
+def _check_bool(name: str, value: Any) -> None:
+    if not isinstance(value, bool):
+        raise ValueError(f"{name}: expected true or false, got {value!r}")
+
+
+def _check_per_motion(name: str, value: Any) -> Any:
+    """``None``, one number ``>= 0`` or a list of them (one per motion); lists become tuples."""
+    if value is None:
+        return None
+    if isinstance(value, (list, tuple)):
+        if not value:
+            raise ValueError(f"{name}: expected a number or a non-empty list of numbers, got {value!r}")
+        for v in value:
+            _check_number(name, v)
+        return tuple(float(v) for v in value)
+    _check_number(name, value)
+    return float(value)
+
+
+@dataclass(frozen=True)
+class SwitchingSettings:
+    """Settings shared by the switching MPCs (``[controllers.nominal]`` and CLI flags)."""
+
+    horizon: int = 8
+    """Prediction horizon ``N_p`` (steps)."""
+    faces: int = 8
+    """Faces ``n`` of the polytope of eq. (10)."""
+    blocking: int = 1
+    """Move blocking ``b``: each motion is held for ``b`` steps (``M^ceil(N_p / b)`` sequences)."""
+    prune: bool = True
+    """Skip robot-obstacle and robot-robot pairs that cannot meet within the horizon (exact)."""
+    terminal_cost: bool = False
+    """Add ``terminal_weight * d_geo(p(N_p))^2``, the geodesic cost-to-go (our addition)."""
+    terminal_weight: float = 2.0
+    """Weight of the terminal cost (compare: the stage costs sum ``N_p`` squared distances)."""
+    guide_inflation: float | None = None
+    """Obstacle inflation of the geodesic guide (m); ``None``: ``R_rob`` plus the polytope corners."""
+    time_limit: float = 0.05
+    """Budget of the branch-and-bound per step (s); when hit, the best plan found is returned."""
+
+    def __post_init__(self) -> None:
+        _check_int("horizon", self.horizon, 1)
+        _check_int("faces", self.faces, 3)
+        _check_int("blocking", self.blocking, 1)
+        if self.blocking > self.horizon:
+            raise ValueError(f"blocking: must be <= horizon = {self.horizon}, got {self.blocking!r}")
+        _check_bool("prune", self.prune)
+        _check_bool("terminal_cost", self.terminal_cost)
+        _check_number("terminal_weight", self.terminal_weight)
+        if self.guide_inflation is not None:
+            _check_number("guide_inflation", self.guide_inflation)
+        _check_number("time_limit", self.time_limit, positive=True)
+
+
+@dataclass(frozen=True)
+class RobustSettings(SwitchingSettings):
+    """Robust MPC settings (section 3.2)."""
+
+    disturbance_bound: float | tuple[float, ...] | None = None
+    """``D_M``: ``None`` from the scenario's disturbance; a number is the bound of the fastest
+    motion, scaled by ``|v_sigma| / a_1`` for the others (multiplicative model); a list gives one
+    bound per motion."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        object.__setattr__(self, "disturbance_bound", _check_per_motion("disturbance_bound", self.disturbance_bound))
+
+
+@dataclass(frozen=True)
+class StochasticSettings(SwitchingSettings):
+    """Stochastic MPC settings (section 3.3)."""
+
+    epsilon: float = 0.1
+    """Allowed violation probability of each chance constraint (17), in ``(0, 0.5)``."""
+    quantile: str = "cantelli"
+    """``"cantelli"`` (eq. 19, any distribution) or ``"gaussian"`` (normal quantile)."""
+    initial_variance: float = 0.0
+    """``Sigma(0)`` per axis (m^2)."""
+    variance: float | tuple[float, ...] | None = None
+    """``Sigma_D``: ``None`` from the scenario's disturbance; a number is the per-axis variance of
+    the fastest motion, scaled by ``(|v_sigma| / a_1)^2``; a list gives one value per motion."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if isinstance(self.epsilon, bool) or not isinstance(self.epsilon, (int, float)) or not 0 < self.epsilon < 0.5:
+            raise ValueError(f"epsilon: expected a probability in (0, 0.5), got {self.epsilon!r}")
+        if self.quantile not in QUANTILES:
+            raise ValueError(f"quantile: expected one of {QUANTILES}, got {self.quantile!r}")
+        _check_number("initial_variance", self.initial_variance)
+        object.__setattr__(self, "variance", _check_per_motion("variance", self.variance))
+
+
+def _per_motion(name: str, value: float | tuple[float, ...], speeds: np.ndarray, power: int) -> np.ndarray:
+    """A per-motion table ``(M,)`` from a setting: a list as is, a number scaled by speed."""
+    if isinstance(value, tuple):
+        if len(value) != len(speeds):
+            raise ValueError(f"{name}: expected {len(speeds)} values (one per motion), got {list(value)!r}")
+        return np.array(value, dtype=np.float64)
+    top = float(np.max(np.abs(speeds)))
+    return value * (np.abs(speeds) / top) ** power if top > 0 else np.zeros(len(speeds))
+
+
+class _UnionFind:
+    """Connected components of the coupling graph."""
+
+    def __init__(self, n: int) -> None:
+        self.parent = list(range(n))
+
+    def find(self, a: int) -> int:
+        while self.parent[a] != a:
+            self.parent[a] = self.parent[self.parent[a]]
+            a = self.parent[a]
+        return a
+
+    def union(self, a: int, b: int) -> None:
+        self.parent[self.find(a)] = self.find(b)
+
+    def groups(self) -> list[list[int]]:
+        out: dict[int, list[int]] = {}
+        for a in range(len(self.parent)):
+            out.setdefault(self.find(a), []).append(a)
+        return list(out.values())
+
+
+class _TimeLimit(Exception):
+    """Raised inside the branch-and-bound when the step's budget is spent."""
+
+
+class SwitchingMPC(Controller):
+    """The engine: exact joint optimum of the switching integer program (SPEC 5.1-5.3).
+
+    Subclasses only pick the settings class and the three strategies.
+
+    Args:
+        scenario: a :class:`Scenario`, a built-in name or a path.
+        settings: a settings dataclass instance (built by the subclass).
+        propagation: uncertainty along a sequence (none, eq. 12, eq. 15).
+        stage_cost: eq. (9), (13) or (16).
+        margin: constraint tightening (none, eq. 14, eq. 18).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario | str | Path,
+        settings: SwitchingSettings,
+        propagation: Propagation,
+        stage_cost: StageCost,
+        margin: Margin,
+    ) -> None:
+        super().__init__(scenario)
+        self.settings = settings
+        self.propagation, self.stage_cost, self.margin = propagation, stage_cost, margin
+        sc = self.scenario
+        robot = sc.robot
+        n_p, b = settings.horizon, settings.blocking
+        blocks = -(-n_p // b)
+        n_seq = robot.n_motions**blocks
+        if n_seq > MAX_SEQUENCES:
+            raise ValueError(
+                f"horizon: {robot.n_motions}^{blocks} = {n_seq} switching sequences per robot exceed "
+                f"{MAX_SEQUENCES}; shorten the horizon or raise blocking (got horizon={n_p}, blocking={b})"
+            )
+        # Row 0 is the all-spin sequence (motion 0 everywhere), the recursive-feasibility plan.
+        grid = np.indices((robot.n_motions,) * blocks).reshape(blocks, -1).T  # (S, blocks)
+        self.sequences = np.repeat(grid, b, axis=1)[:, :n_p].astype(np.int64)  # (S, N_p)
+        v, omega = robot.v[self.sequences], robot.omega[self.sequences]  # (S, N_p)
+        turned = sc.dt * np.cumsum(omega, axis=1)  # heading change after k steps, (S, N_p)
+        before = np.concatenate([np.zeros((n_seq, 1)), turned[:, :-1]], axis=1)
+        origin = np.stack([np.zeros_like(before), np.zeros_like(before), before], axis=-1)
+        moves = step(origin, v, omega, sc.dt)[..., :2]  # one step of eq. (8) from heading `before`
+        self._offsets = np.cumsum(moves, axis=1)  # (S, N_p, 2) positions at heading 0
+        self._turned = turned
+        self.uncertainty = propagation.propagate(self.sequences)  # (S, N_p)
+        self._single_margin = margin.single(self.uncertainty)  # (S, N_p)
+        self._normals = face_normals(settings.faces)
+        self._symmetric = settings.faces % 2 == 0
+        self._cos_half = math.cos(math.pi / settings.faces)
+        # Reach bounds: no sequence moves a robot farther than `reach` within the horizon.
+        self._reach = float(np.linalg.norm(self._offsets, axis=-1).max())
+        u_max = self.uncertainty.max(axis=0)
+        self._single_max = float(margin.single(u_max).max())
+        self._pair_max = margin.pair(u_max, u_max)  # (N_p,) largest pair margin per step
+        self._obstacle_rho = sc.obstacle_radii + robot.radius
+        self._pair_rho = 2.0 * robot.radius
+        self.guide = None
+        if settings.terminal_cost:
+            inflation = settings.guide_inflation
+            if inflation is None:
+                # The n-gon's corners stick out of the disc by rho (1 / cos(pi / n) - 1).
+                corner = float(np.max(self._obstacle_rho, initial=0.0)) * (1.0 / self._cos_half - 1.0)
+                inflation = robot.radius + corner
+            self.guide = GeodesicGuide(sc, inflation=inflation)
+
+    # -- per-robot part -------------------------------------------------------------------
+
+    def predict(self, poses: np.ndarray) -> np.ndarray:
+        """Predicted positions of every sequence of every robot, ``(N, S, N_p, 2)``."""
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        ox, oy = self._offsets[..., 0], self._offsets[..., 1]  # (S, N_p)
+        x = poses[:, 0, None, None] + c[:, None, None] * ox - s[:, None, None] * oy
+        y = poses[:, 1, None, None] + s[:, None, None] * ox + c[:, None, None] * oy
+        return np.stack([x, y], axis=-1)
+
+    def sequence_costs(self, positions: np.ndarray) -> np.ndarray:
+        """Objective of every sequence of every robot, ``(N, S)``: stage costs (+ terminal cost)."""
+        d2 = ((positions - self.scenario.goals[:, None, None, :]) ** 2).sum(axis=-1)  # (N, S, N_p)
+        cost = self.stage_cost.stage(d2, self.uncertainty).sum(axis=-1)
+        if self.guide is not None:
+            cost = cost + self.settings.terminal_weight * self.guide.distance(positions[:, :, -1, :]) ** 2
+        return cost
+
+    def obstacle_feasible(self, poses: np.ndarray, positions: np.ndarray) -> np.ndarray:
+        """Sequences of each robot that keep every (tightened) obstacle constraint, ``(N, S)``."""
+        sc = self.scenario
+        feasible = np.ones(positions.shape[:2], dtype=bool)
+        if sc.n_obstacles == 0:
+            return feasible
+        if self.settings.prune:
+            gap = np.linalg.norm(poses[:, None, :2] - sc.obstacle_centers, axis=-1)  # (N, K)
+            near = (gap - self._reach) * self._cos_half - self._obstacle_rho < self._single_max + _PRUNE_TOL
+            robots, obstacles = np.nonzero(near)
+        else:
+            robots, obstacles = np.divmod(np.arange(len(poses) * sc.n_obstacles), sc.n_obstacles)
+        if len(robots) == 0:
+            return feasible
+        margins = polytope_margin(
+            positions[robots],
+            sc.obstacle_centers[obstacles][:, None, None, :],
+            self._obstacle_rho[obstacles][:, None, None],
+            self._normals,
+        )  # (Q, S, N_p)
+        ok = (margins >= self._single_margin).all(axis=-1)  # (Q, S)
+        np.logical_and.at(feasible, robots, ok)
+        return feasible
+
+    def coupled_pairs(self, positions: np.ndarray, feasible: np.ndarray) -> list[tuple[int, int]]:
+        """Robot pairs whose pair constraint some feasible sequences could violate.
+
+        At each step ``k`` the positions of a robot's obstacle-feasible sequences lie in the
+        disc around the centre of their bounding box; a pair is coupled when at some step the
+        two discs, with the ``n``-gon's inradius ratio and the largest pair margin of that step,
+        can meet. Without pruning every pair is coupled.
+
+        Args:
+            positions: ``(N, S, N_p, 2)`` predicted positions.
+            feasible: ``(N, S)`` obstacle feasibility; every robot has at least one.
+        """
+        n = len(positions)
+        i, j = np.triu_indices(n, k=1)
+        if self.settings.prune and n > 1:
+            masked = np.where(feasible[:, :, None, None], positions, np.nan)
+            lo, hi = np.nanmin(masked, axis=1), np.nanmax(masked, axis=1)  # (N, N_p, 2)
+            centre = 0.5 * (lo + hi)
+            radius = np.sqrt(np.nanmax(((masked - centre[:, None]) ** 2).sum(axis=-1), axis=1))  # (N, N_p)
+            gap = np.linalg.norm(centre[i] - centre[j], axis=-1) - radius[i] - radius[j]  # (P, N_p)
+            near = gap * self._cos_half - self._pair_rho < self._pair_max + _PRUNE_TOL
+            keep = near.any(axis=-1)
+            i, j = i[keep], j[keep]
+        return list(zip(i.tolist(), j.tolist(), strict=True))
+
+    def pair_feasible(
+        self, positions_a: np.ndarray, uncertainty_a: np.ndarray, positions_b: np.ndarray, uncertainty_b: np.ndarray
+    ) -> np.ndarray:
+        """Pair constraint over the horizon, broadcasting sequences of robot ``a`` against ``b``.
+
+        Args:
+            positions_a, positions_b: ``(..., N_p, 2)`` predicted positions.
+            uncertainty_a, uncertainty_b: ``(..., N_p)`` their uncertainties.
+
+        Returns:
+            ``(...)`` booleans: at every step each robot is outside the other's ``n``-gon.
+        """
+        margins = polytope_margin(positions_a, positions_b, self._pair_rho, self._normals)
+        if not self._symmetric:
+            margins = np.minimum(margins, polytope_margin(positions_b, positions_a, self._pair_rho, self._normals))
+        return (margins >= self.margin.pair(uncertainty_a, uncertainty_b)).all(axis=-1)
+
+    # -- the integer program --------------------------------------------------------------
+
+    def plan(self, poses: np.ndarray) -> Plan:
+        """Exact joint optimum of the switching integer program at ``poses`` (``(N, 3)``).
+
+        Returns:
+            :class:`Plan` with ``modes`` ``(N, N_p)``, ``cost`` (the objective), ``status``
+            (``"optimal"``, ``"time_limit"`` or ``"infeasible"``) and ``predicted``
+            ``(N, N_p + 1, 3)``; ``info`` holds the sizes of the groups solved jointly, the
+            branch-and-bound node count and the rounds of constraint generation.
+        """
+        poses = np.asarray(poses, dtype=np.float64)
+        deadline = time.perf_counter() + self.settings.time_limit
+        n = len(poses)
+        positions = self.predict(poses)  # (N, S, N_p, 2)
+        costs = self.sequence_costs(positions)  # (N, S)
+        feasible = self.obstacle_feasible(poses, positions)  # (N, S)
+        lonely = np.flatnonzero(~feasible.any(axis=1))
+        if len(lonely):
+            return self._infeasible(n, f"robot {int(lonely[0])}: no obstacle-feasible sequence")
+        pairs = np.array(self.coupled_pairs(positions, feasible), dtype=np.int64).reshape(-1, 2)
+        # Lazy constraint generation: solve with the pair constraints found violated so far,
+        # add the violated ones, repeat. A relaxation's optimum that keeps every constraint is
+        # the optimum, and the components of the violated pairs stay far smaller than the
+        # groups of robots that merely could meet.
+        choice = np.argmin(np.where(feasible, costs, np.inf), axis=1)
+        active = np.zeros(len(pairs), dtype=bool)
+        status, nodes, sizes, rounds = "optimal", 0, [], 0
+        while True:
+            ca, cb = choice[pairs[:, 0]], choice[pairs[:, 1]]
+            ok = self.pair_feasible(
+                positions[pairs[:, 0], ca], self.uncertainty[ca], positions[pairs[:, 1], cb], self.uncertainty[cb]
+            )
+            if ok.all():
+                break
+            rounds += 1
+            touched = set(pairs[~ok].ravel().tolist())
+            active |= ~ok
+            components = _UnionFind(n)
+            for i, j in pairs[active].tolist():
+                components.union(i, j)
+            for group in components.groups():
+                if len(group) == 1 or not touched.intersection(group):
+                    continue
+                members = set(group)
+                edges = [(i, j) for i, j in pairs[active].tolist() if i in members]
+                picked, group_nodes, timed_out = self._solve_group(group, edges, positions, costs, feasible, deadline)
+                nodes += group_nodes
+                sizes.append(len(group))
+                if picked is None:
+                    reason = "time limit before any feasible plan" if timed_out else "no joint feasible plan"
+                    status = "timeout" if timed_out else "infeasible"
+                    return self._infeasible(n, f"robots {sorted(group)}: {reason}", status=status)
+                if timed_out:
+                    status = "time_limit"
+                choice[group] = picked
+        modes = self.sequences[choice]
+        robots = np.arange(n)
+        predicted = np.empty((n, self.settings.horizon + 1, 3))
+        predicted[:, 0] = poses
+        predicted[:, 1:, :2] = positions[robots, choice]
+        predicted[:, 1:, 2] = poses[:, 2, None] + self._turned[choice]
+        cost = float(costs[robots, choice].sum())
+        return Plan(modes, cost, status, predicted, info={"groups": sizes, "nodes": nodes, "rounds": rounds})
+
+    def _infeasible(self, n: int, reason: str, status: str = "infeasible") -> Plan:
+        return Plan.fallback(n, self.settings.horizon, status=status, reason=reason)
+
+    def _solve_group(
+        self,
+        group: Sequence[int],
+        edges: Sequence[tuple[int, int]],
+        positions: np.ndarray,
+        costs: np.ndarray,
+        feasible: np.ndarray,
+        deadline: float,
+    ) -> tuple[np.ndarray | None, int, bool]:
+        """Depth-first branch-and-bound with forward checking over one coupled group.
+
+        A domain is a boolean mask over a robot's feasible sequences sorted by cost, so its
+        cheapest survivor is the first ``True``. The pair check of one candidate against all of
+        a neighbour's candidates is computed once per step and reused by every node.
+
+        Returns:
+            ``(sequence index per member or None, nodes expanded, whether the budget ran out)``.
+        """
+        neighbours: dict[int, set[int]] = {r: set() for r in group}
+        for a, b in edges:
+            neighbours[a].add(b)
+            neighbours[b].add(a)
+        # Most constrained first: its pair checks prune the largest candidate lists early.
+        order = sorted(group, key=lambda r: (-len(neighbours[r]), r))
+        later = [[q for q in order[k + 1 :] if q in neighbours[r]] for k, r in enumerate(order)]
+        cand, sorted_cost, sorted_pos, sorted_unc = {}, {}, {}, {}
+        for r in group:
+            idx = np.flatnonzero(feasible[r])
+            idx = idx[np.argsort(costs[r, idx], kind="stable")]
+            cand[r], sorted_cost[r] = idx, costs[r, idx]
+            sorted_pos[r], sorted_unc[r] = positions[r, idx], self.uncertainty[idx]
+        rows: dict[tuple[int, int, int], np.ndarray] = {}
+
+        def row(r: int, pos: int, q: int) -> np.ndarray:
+            """Which candidates of ``q`` are pair-feasible with candidate ``pos`` of ``r``."""
+            key = (r, pos, q)
+            hit = rows.get(key)
+            if hit is None:
+                hit = self.pair_feasible(sorted_pos[q], sorted_unc[q], sorted_pos[r][pos], sorted_unc[r][pos])
+                rows[key] = hit
+            return hit
+
+        best_cost = math.inf
+        best: dict[int, int] = {}
+        nodes = 0
+        # The all-spin plan (sequence 0) is the first incumbent, so a time limit still has a plan.
+        spin = {r: int(np.flatnonzero(cand[r] == 0)[0]) for r in group if cand[r].size and np.any(cand[r] == 0)}
+        if len(spin) == len(group) and all(row(a, spin[a], b)[spin[b]] for a, b in edges):
+            best_cost = float(sum(sorted_cost[r][spin[r]] for r in group))
+            best = dict(spin)
+
+        def search(level: int, domains: dict[int, np.ndarray], first: dict[int, int], partial: float,
+                   chosen: dict[int, int]) -> None:
+            nonlocal best_cost, best, nodes
+            r = order[level]
+            rest = order[level + 1 :]
+            rest_bound = sum(float(sorted_cost[q][first[q]]) for q in rest)
+            c_r = sorted_cost[r]
+            for pos in np.flatnonzero(domains[r]).tolist():
+                here = partial + float(c_r[pos])
+                if here + rest_bound >= best_cost:
+                    return  # candidates come in increasing cost: the rest of the level is no better
+                nodes += 1
+                if time.perf_counter() > deadline:
+                    raise _TimeLimit
+                new_domains, new_first = domains, first
+                if later[level]:
+                    new_domains, new_first = dict(domains), dict(first)
+                    wiped = False
+                    for q in later[level]:
+                        dq = domains[q] & row(r, pos, q)
+                        k = int(dq.argmax())
+                        if not dq[k]:
+                            wiped = True  # a neighbour lost every candidate
+                            break
+                        new_domains[q], new_first[q] = dq, k
+                    if wiped:
+                        continue
+                bound = here + sum(float(sorted_cost[q][new_first[q]]) for q in rest)
+                if bound >= best_cost:
+                    continue
+                chosen[r] = pos
+                if not rest:
+                    best_cost, best = here, dict(chosen)
+                    return
+                search(level + 1, new_domains, new_first, here, chosen)
+
+        timed_out = False
+        domains = {r: np.ones(len(cand[r]), dtype=bool) for r in group}
+        try:
+            search(0, domains, {r: 0 for r in group}, 0.0, {})
+        except _TimeLimit:
+            timed_out = True
+        if not best:
+            return None, nodes, timed_out
+        return np.array([cand[r][best[r]] for r in group], dtype=np.int64), nodes, timed_out
+
+
+class NominalMPC(SwitchingMPC):
+    """Nominal switching MPC, section 3.1: cost (9), untightened polytopes (10)."""
+
+    name = "nominal"
+    settings_class = SwitchingSettings
+
+    def __init__(self, scenario: Scenario | str | Path, **settings: Any) -> None:
+        sc = load_scenario(scenario)
+        config = build_settings(self.settings_class, self.name, sc, settings)
+        super().__init__(sc, config, Propagation(), StageCost(), Margin())
+
+
+class RobustMPC(SwitchingMPC):
+    """Robust switching MPC, section 3.2: error ball (11)-(12), worst-case cost (13), tightening (14).
+
+    ``D_M`` per motion comes from the scenario's disturbance
+    (:meth:`~swarm_env.dynamics.Disturbance.displacement_bound`) unless ``disturbance_bound``
+    is given.
+    """
+
+    name = "robust"
+    settings_class = RobustSettings
+
+    def __init__(self, scenario: Scenario | str | Path, **settings: Any) -> None:
+        sc = load_scenario(scenario)
+        config = build_settings(self.settings_class, self.name, sc, settings)
+        v = sc.robot.v
+        if config.disturbance_bound is None:
+            bound = sc.disturbance.displacement_bound(v, sc.dt)
+        else:
+            bound = _per_motion("disturbance_bound", config.disturbance_bound, v, 1)
+        self.disturbance_bound = bound
+        super().__init__(sc, config, BallPropagation(bound), WorstCaseCost(), BallMargin())
+
+
+class StochasticMPC(SwitchingMPC):
+    """Stochastic switching MPC, section 3.3: variance (15), expected cost (16), chance constraints (18)-(19).
+
+    ``Sigma_D`` per motion comes from the scenario's disturbance
+    (:meth:`~swarm_env.dynamics.Disturbance.variance`) unless ``variance`` is given.
+    """
+
+    name = "stochastic"
+    settings_class = StochasticSettings
+
+    def __init__(self, scenario: Scenario | str | Path, **settings: Any) -> None:
+        sc = load_scenario(scenario)
+        config = build_settings(self.settings_class, self.name, sc, settings)
+        v = sc.robot.v
+        if config.variance is None:
+            variance = sc.disturbance.variance(v, sc.dt)
+        else:
+            variance = _per_motion("variance", config.variance, v, 2)
+        self.variance = variance
+        super().__init__(
+            sc,
+            config,
+            VariancePropagation(variance, config.initial_variance),
+            ExpectedCost(),
+            ChanceMargin(config.epsilon, config.quantile),
+        )

@@ -1,0 +1,122 @@
+"""Closed-loop outcomes of the switching MPCs at ``N_p = 8`` (issue 3, "How it is judged").
+
+The loop is simulated here directly with :func:`swarm_env.dynamics.disturbed_step`,
+:func:`swarm_env.dynamics.draw_noise` and :func:`swarm_env.geometry.min_clearances`, one
+seeded generator per episode. To keep the suite fast, the 20-seed runs are shortened where
+the outcome is decided early: robust episodes run 600 steps (the seed's robust controller does
+not park; it is the collision count that is judged), random-scenario episodes 400 steps
+(collisions are judged, parking only reported). Full-length numbers are in the README.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from baselines.switching import NominalMPC, RobustMPC, StochasticMPC, SwitchingMPC
+from swarm_env.dynamics import disturbed_step, draw_noise
+from swarm_env.geometry import face_normals, min_clearances, polytope_margin
+from swarm_env.scenario import Scenario, load_scenario, random_scenario
+
+THESIS = load_scenario("thesis")
+
+
+@dataclass
+class Outcome:
+    parked_step: int | None
+    collisions: int
+    violation_rate: float
+    fallbacks: int
+    final_distance: np.ndarray
+
+
+def run(ctrl: SwitchingMPC, sc: Scenario, seed: int = 0, max_steps: int | None = None) -> Outcome:
+    """One episode; a collision step counts once, a violation is a true position inside a polytope."""
+    rng = np.random.default_rng(seed)
+    ctrl.reset()
+    poses = sc.starts.copy()
+    normals = face_normals(ctrl.settings.faces)
+    r_rob = sc.robot.radius
+    collisions = violations = steps = 0
+    parked = None
+    for t in range(max_steps or sc.max_steps):
+        modes = np.array(list(ctrl.act(poses).values()))
+        noise = draw_noise(rng, (sc.n_robots,), sc.disturbance.distribution) if sc.disturbance.active else None
+        poses = disturbed_step(poses, sc.robot.v[modes], sc.robot.omega[modes], sc.dt, sc.disturbance, noise)
+        robots, obstacles = min_clearances(poses[:, :2], sc.obstacle_centers, sc.obstacle_radii, r_rob)
+        collisions += bool(robots.min() < 0 or obstacles.min() < 0)
+        inside = np.zeros(sc.n_robots, dtype=bool)
+        if sc.n_obstacles:
+            margins = polytope_margin(
+                poses[:, None, :2], sc.obstacle_centers[None], sc.obstacle_radii[None] + r_rob, normals
+            )
+            inside |= (margins < 0).any(axis=1)
+        pair = polytope_margin(poses[:, None, :2], poses[None, :, :2], 2 * r_rob, normals)
+        np.fill_diagonal(pair, np.inf)
+        inside |= (pair < 0).any(axis=1)
+        violations += int(inside.sum())
+        steps += 1
+        distance = np.linalg.norm(poses[:, :2] - sc.goals, axis=1)
+        if np.all(distance <= sc.goal_tolerance):
+            parked = t + 1
+            break
+    return Outcome(parked, collisions, violations / (steps * sc.n_robots), ctrl.stats.fallbacks, distance)
+
+
+def test_nominal_parks_the_thesis_robots_without_collision():
+    out = run(NominalMPC(THESIS, horizon=8), THESIS)
+    assert out.collisions == 0 and out.fallbacks == 0
+    assert out.parked_step is not None and out.parked_step < THESIS.max_steps
+
+
+def test_robust_never_collides_under_bounded_multiplicative_disturbance():
+    sc = THESIS.with_overrides(disturbance="multiplicative", distribution="bounded", magnitude=0.4)
+    ctrl = RobustMPC(sc, horizon=8)
+    outcomes = [run(ctrl, sc, seed, max_steps=600) for seed in range(20)]
+    assert sum(o.collisions for o in outcomes) == 0
+    # The tightening (14) keeps the true positions outside the polytopes, not only the discs.
+    assert max(o.violation_rate for o in outcomes) == 0.0
+    assert sum(o.fallbacks for o in outcomes) == 0
+    # The seed: "too conservative: fails to reach the goals"; reported, not asserted.
+    print(f"robust: parked within 600 steps in {sum(o.parked_step is not None for o in outcomes)}/20")
+
+
+def test_stochastic_parks_in_most_seeds_with_violations_below_epsilon():
+    sc = THESIS.with_overrides(disturbance="multiplicative", distribution="gaussian", magnitude=0.4)
+    epsilon = 0.1
+    ctrl = StochasticMPC(sc, horizon=8, epsilon=epsilon)
+    outcomes = [run(ctrl, sc, seed) for seed in range(20)]
+    parked = sum(o.parked_step is not None and o.collisions == 0 for o in outcomes)
+    assert parked >= 15
+    rate = float(np.mean([o.violation_rate for o in outcomes]))
+    assert rate <= epsilon
+    print(f"stochastic: parked {parked}/20, empirical per-step violation rate {rate:.5f} (epsilon {epsilon})")
+
+
+def test_terminal_cost_lets_the_stochastic_controller_park_every_seed():
+    # Without it 3 of 20 seeds stall (README); the geodesic cost-to-go removes those local minima.
+    sc = THESIS.with_overrides(disturbance="multiplicative", distribution="gaussian", magnitude=0.4)
+    ctrl = StochasticMPC(sc, horizon=8, terminal_cost=True)
+    outcomes = [run(ctrl, sc, seed) for seed in (10, 11, 17)]
+    assert all(o.parked_step is not None and o.collisions == 0 for o in outcomes)
+
+
+@pytest.mark.parametrize("name", ["swap", "gap", "crowd"])
+def test_nominal_generalises_to_the_builtin_scenarios(name):
+    sc = load_scenario(name)
+    out = run(NominalMPC(sc, horizon=8), sc)
+    assert out.collisions == 0
+    assert out.parked_step is not None, out.final_distance
+
+
+def test_nominal_never_collides_on_random_scenarios():
+    parked = 0
+    for seed in range(20):
+        sc = random_scenario(3 + seed % 4, 2 + seed % 3, seed=seed)
+        out = run(NominalMPC(sc, horizon=8), sc, seed, max_steps=400)
+        assert out.collisions == 0, seed
+        assert out.violation_rate == 0.0, seed
+        parked += out.parked_step is not None
+    print(f"nominal on random scenarios: parked within 400 steps in {parked}/20")
