@@ -47,9 +47,7 @@ class SwitchedAffine:
         turning = np.abs(omega) > 1e-12
         safe = np.where(turning, omega, 1.0)
         # omega -> 0 limit of (23): B = [0, v T]
-        B = np.stack(
-            [np.where(turning, -v * (c - 1.0) / safe, 0.0), np.where(turning, v * s / safe, v * dt)], -1
-        )
+        B = np.stack([np.where(turning, -v * (c - 1.0) / safe, 0.0), np.where(turning, v * s / safe, v * dt)], -1)
         return cls(A, B)
 
     def delta_v(self, z: np.ndarray) -> np.ndarray:

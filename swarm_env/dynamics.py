@@ -49,10 +49,20 @@ def step(poses: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> np.n
     omega = np.asarray(omega, dtype=np.float64)
     theta_next = theta + dt * omega
     turning = np.abs(omega) > _OMEGA_EPS
-    safe_omega = np.where(turning, omega, 1.0)
-    dx = np.where(turning, v * (np.sin(theta_next) - np.sin(theta)) / safe_omega, v * dt * np.cos(theta))
-    dy = np.where(turning, v * (np.cos(theta) - np.cos(theta_next)) / safe_omega, v * dt * np.sin(theta))
-    return np.stack(np.broadcast_arrays(x + dx, y + dy, theta_next), axis=-1)
+    if turning.all():  # the usual case; skipping the straight-line branch gives the same bits
+        dx = v * (np.sin(theta_next) - np.sin(theta)) / omega
+        dy = v * (np.cos(theta) - np.cos(theta_next)) / omega
+    else:
+        safe_omega = np.where(turning, omega, 1.0)
+        dx = np.where(turning, v * (np.sin(theta_next) - np.sin(theta)) / safe_omega, v * dt * np.cos(theta))
+        dy = np.where(turning, v * (np.cos(theta) - np.cos(theta_next)) / safe_omega, v * dt * np.sin(theta))
+    # Filling a preallocated array is several times cheaper than stack(broadcast_arrays(...))
+    # for the few-robot case, and gives the same bits.
+    out = np.empty(np.broadcast(x, dx, theta_next).shape + (3,))
+    out[..., 0] = x + dx
+    out[..., 1] = y + dy
+    out[..., 2] = theta_next
+    return out
 
 
 DISTURBANCE_KINDS = ("none", "multiplicative", "additive")

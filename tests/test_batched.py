@@ -1,0 +1,159 @@
+"""The batched simulator: bit-identical to the ParallelEnv, per-episode auto-reset, seeding, errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarm_env import parking_v0
+from swarm_env.batched import NOISE_BLOCK, BatchedParking, _min_last
+from swarm_env.scenario import load_scenario, scenario_from_dict
+
+CASES = [
+    ("thesis", {"disturbance": "multiplicative", "distribution": "gaussian", "max_steps": NOISE_BLOCK + 7}),
+    ("thesis", {"disturbance": "additive", "distribution": "bounded", "heading": 0.3, "max_steps": 50}),
+    # Random layouts with collisions ending episodes at different steps (desynchronised resets).
+    ("random:N=6,obstacles=3,seed=2,arena=1.5,spacing=0.02", {"disturbance": "additive", "distribution": "gaussian",
+                                                             "magnitude": 1.5, "max_steps": 90}),
+]
+
+
+@pytest.mark.parametrize(("scenario", "kwargs"), CASES)
+def test_batched_is_bit_identical_to_parallel_env_across_auto_resets(scenario: str, kwargs: dict) -> None:
+    n_envs, n_steps, seed = 4, 300, 11
+    sim = BatchedParking(scenario, n_envs, **kwargs)
+    envs = [parking_v0.parallel_env(scenario, **kwargs) for _ in range(n_envs)]
+    obs, _ = sim.reset(seed=seed)
+    for b, env in enumerate(envs):
+        env_obs, _ = env.reset(seed=seed + b)
+        np.testing.assert_array_equal(obs[b], np.stack(list(env_obs.values())))
+    rng = np.random.default_rng(0)
+    ends = 0
+    for _ in range(n_steps):
+        actions = rng.integers(0, sim.scenario.robot.n_motions, (n_envs, sim.n_robots))
+        obs, rewards, terminated, truncated, infos = sim.step(actions)
+        for b, env in enumerate(envs):
+            env_obs, env_rew, env_term, env_trunc, env_info = env.step(
+                dict(zip(env.possible_agents, actions[b].tolist(), strict=True))
+            )
+            agents = env.possible_agents
+            np.testing.assert_array_equal(rewards[b], [env_rew[a] for a in agents])
+            np.testing.assert_array_equal(infos["pose"][b], np.stack([env_info[a]["pose"] for a in agents]))
+            np.testing.assert_array_equal(infos["collided"][b], [env_info[a]["collided"] for a in agents])
+            assert terminated[b] == env_term["robot_0"] and truncated[b] == env_trunc["robot_0"]
+            env_obs = np.stack(list(env_obs.values()))
+            if terminated[b] or truncated[b]:
+                ends += 1
+                assert infos["_final_obs"][b]
+                np.testing.assert_array_equal(infos["final_obs"][b], env_obs)
+                env_obs = np.stack(list(env.reset()[0].values()))  # no seed: the generator goes on
+            np.testing.assert_array_equal(obs[b], env_obs)
+            np.testing.assert_array_equal(sim.poses[b], env.state())
+    assert ends >= n_envs * 2  # several episodes per slot
+
+
+def test_collisions_do_end_episodes_in_the_crowded_case() -> None:
+    scenario, kwargs = CASES[2]
+    sim = BatchedParking(scenario, 8, **kwargs)
+    sim.reset(seed=0)
+    rng = np.random.default_rng(0)
+    terminated_any = False
+    for _ in range(90):
+        _, _, terminated, _, infos = sim.step(rng.integers(0, 2, (8, sim.n_robots)))
+        terminated_any |= bool((terminated & infos["collided"].any(axis=1)).any())
+    assert terminated_any
+
+
+def test_auto_reset_restarts_only_the_ended_episode() -> None:
+    raw = load_scenario("thesis").to_dict()
+    raw["robots"] = [{"start": [0.0, 0.0, 0.0], "goal": [0.0, 0.0]}]  # parked at the start
+    raw["goal_tolerance"] = 0.005  # one step of motion 1 (0.017 m) leaves it
+    sim = BatchedParking(scenario_from_dict(raw, "<test>"), 3, max_steps=4)
+    sim.reset(seed=0)
+    # Episode 1 spins, so it is still parked after the step: it ends; the others drive away.
+    obs, rewards, terminated, truncated, infos = sim.step(np.array([[1], [0], [1]]))
+    assert terminated.tolist() == [False, True, False]
+    assert infos["_final_obs"].tolist() == [False, True, False]
+    np.testing.assert_array_equal(sim.episode_steps, [1, 0, 1])
+    np.testing.assert_array_equal(sim.poses[1], sim.scenario.starts)
+    assert not np.array_equal(sim.poses[0], sim.scenario.starts)
+    np.testing.assert_array_equal(infos["final_obs"][0], 0.0)
+    np.testing.assert_array_equal(infos["pose"][1, 0, :2], [0.0, 0.0])  # the step taken, before the reset
+    assert infos["pose"][1, 0, 2] != 0.0
+    # Truncation at max_steps for the others, reset within the same call.
+    for _ in range(3):
+        obs, rewards, terminated, truncated, infos = sim.step(np.array([[1], [1], [1]]))
+    assert truncated.tolist() == [True, False, True]
+    assert not terminated.any()
+    np.testing.assert_array_equal(sim.episode_steps, [0, 3, 0])
+    np.testing.assert_array_equal(sim.poses[[0, 2]], np.broadcast_to(sim.scenario.starts, (2, 1, 3)))
+    np.testing.assert_array_equal(obs[0], obs[2])  # both are fresh first observations
+    np.testing.assert_array_equal(infos["final_obs"][0], infos["final_obs"][2])
+    assert not np.array_equal(infos["final_obs"][0], obs[0])
+
+
+def test_seeds_per_episode() -> None:
+    kwargs = {"disturbance": "multiplicative", "distribution": "bounded"}
+    a = BatchedParking("thesis", 3, **kwargs)
+    b = BatchedParking("thesis", 3, **kwargs)
+    a.reset(seed=5)
+    b.reset(seed=[5, 6, 7])
+    ones = np.ones((3, 3), dtype=np.int64)
+    a.step(ones)
+    b.step(ones)
+    np.testing.assert_array_equal(a.poses, b.poses)
+    assert not np.array_equal(a.poses[0], a.poses[1])  # episodes have their own noise
+    with pytest.raises(ValueError, match="seed"):
+        a.reset(seed=[1, 2])
+    with pytest.raises(ValueError, match="seed"):
+        a.reset(seed=-1)
+
+
+@pytest.mark.parametrize(
+    ("actions", "match"),
+    [
+        (np.zeros((2, 2), dtype=np.int64), "shape"),
+        (np.zeros((2, 3)), "integer"),
+        (np.array([[0, 0, 0], [0, 2, 0]]), r"actions\[1, 1\] \(robot_1\).*2"),
+        (np.array([[0, -1, 0], [0, 0, 0]]), r"robot_1.*-1"),
+    ],
+)
+def test_invalid_actions_raise(actions: np.ndarray, match: str) -> None:
+    sim = BatchedParking("thesis", 2)
+    sim.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        sim.step(actions)
+
+
+def test_without_auto_reset_an_ended_episode_must_be_reset() -> None:
+    sim = BatchedParking("thesis", 2, autoreset=False, max_steps=1)
+    sim.reset(seed=0)
+    _, _, _, truncated, infos = sim.step(np.zeros((2, 3), dtype=np.int64))
+    assert truncated.all() and "final_obs" not in infos
+    with pytest.raises(ValueError, match="reset"):
+        sim.step(np.zeros((2, 3), dtype=np.int64))
+
+
+def test_bad_construction_raises() -> None:
+    with pytest.raises(ValueError, match="num_envs"):
+        BatchedParking("thesis", 0)
+    with pytest.raises(ValueError, match="unknown argument 'foo'"):
+        BatchedParking("thesis", 2, foo=1)
+
+
+def test_spaces_and_memory_scale_with_the_batch() -> None:
+    small = BatchedParking("thesis", 10, disturbance="additive")
+    large = BatchedParking("thesis", 1000, disturbance="additive")
+    assert large.observation_space.shape == (1000, 3, 29)
+    assert large.single_action_space.nvec.tolist() == [2, 2, 2]
+    obs, _ = large.reset(seed=0)
+    assert obs.shape == (1000, 3, 29) and obs.dtype == np.float32
+    per_robot = large.memory_bytes() / (1000 * 3)
+    assert per_robot == pytest.approx(small.memory_bytes() / 30, rel=0.01)
+    assert per_robot >= NOISE_BLOCK * 3 * 8  # at least the noise block
+
+
+@pytest.mark.parametrize("shape", [(5, 3, 4), (2000, 3, 5), (40, 2, 20)])
+def test_min_last_is_the_minimum(shape: tuple[int, ...]) -> None:
+    values = np.random.default_rng(0).normal(size=shape)
+    np.testing.assert_array_equal(_min_last(values), values.min(axis=-1))

@@ -1,0 +1,35 @@
+"""The scenario suite: every built-in scenario runs with every controller through swarm-eval."""
+
+import json
+
+import pytest
+
+from baselines.cli import main as swarm_eval
+from baselines.registry import CONTROLLERS
+from swarm_env import builtin_scenarios, load_scenario
+
+SUITE = [*builtin_scenarios(), "random:N=4,obstacles=2,seed=3"]
+
+
+def test_the_suite_has_what_issue_5_asks_for():
+    names = builtin_scenarios()
+    assert {"thesis", "swap", "gap", "crowd", "three_motions"} <= set(names)
+    assert load_scenario("crowd").n_robots >= 6
+    assert load_scenario("three_motions").robot.n_motions > 2
+    for name in names:
+        assert load_scenario(name).description, f"{name} has no description"
+
+
+@pytest.mark.parametrize("controller", sorted(CONTROLLERS))
+@pytest.mark.parametrize("scenario", SUITE)
+def test_every_controller_runs_on_every_scenario(tmp_path, scenario, controller):
+    out = tmp_path / "run.json"
+    code = swarm_eval(
+        ["--controller", controller, "--scenario", scenario, "--max-steps", "12", "--json", str(out), "--no-progress"]
+    )
+    assert code == 0
+    data = json.loads(out.read_text())
+    episode = data["episodes"][0]
+    assert data["controller"] == controller and episode["steps"] == 12
+    assert episode["solve_time_ms"]["median"] is not None
+    assert len(episode["final_distance"]) == load_scenario(scenario).n_robots
