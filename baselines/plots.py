@@ -26,6 +26,14 @@ def _episode_title(title: str | None, episode: Episode) -> str:
     return f"{title + ': ' if title else ''}{outcome}{extra}"
 
 
+def _fit_limits(ax: plt.Axes, scenario: Scenario, episode: Episode, margin: float = 0.1) -> None:
+    """Grow the arena's limits so that every trail stays in view (equal aspect is kept)."""
+    xy = episode.trajectory[..., :2].reshape(-1, 2)
+    xmin, xmax, ymin, ymax = scenario.arena
+    ax.set_xlim(min(xmin, xy[:, 0].min() - margin), max(xmax, xy[:, 0].max() + margin))
+    ax.set_ylim(min(ymin, xy[:, 1].min() - margin), max(ymax, xy[:, 1].max() + margin))
+
+
 def plot_episode(
     episode: Episode, scenario: Scenario, path: str | Path, title: str | None = None, tube_radius: float | None = None
 ) -> Path:
@@ -45,6 +53,7 @@ def plot_episode(
         predicted=plan.predicted if plan is not None else None,
         title=_episode_title(title, episode),
     )
+    _fit_limits(ax, scenario, episode)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

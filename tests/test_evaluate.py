@@ -12,7 +12,7 @@ from baselines.cli import main as swarm_eval
 from baselines.evaluate import constraint_violations, evaluate, run_episode
 from baselines.greedy import GreedyController
 from swarm_env import load_scenario
-from swarm_env.dynamics import step
+from swarm_env.dynamics import step, wrap_angle
 from swarm_env.geometry import min_clearances
 from swarm_env.scenario import scenario_from_dict
 
@@ -53,7 +53,10 @@ def test_greedy_parks_a_lone_robot_and_the_record_matches_the_trajectory():
     assert record["final_distance"][0] == pytest.approx(dist, abs=1e-4)
     for t in range(len(traj) - 1):
         moved = [step(traj[t], scenario.robot.v[m], scenario.robot.omega[m], scenario.dt) for m in range(2)]
-        assert any(np.array_equal(traj[t + 1], p) for p in moved)
+        assert any(
+            np.array_equal(traj[t + 1, :, :2], p[:, :2]) and np.allclose(wrap_angle(traj[t + 1, :, 2] - p[:, 2]), 0)
+            for p in moved
+        )
 
 
 def test_clearances_and_collisions_are_measured_on_the_true_geometry():

@@ -1,0 +1,110 @@
+"""``swarm-train`` end to end: a short run as a subprocess, then ``swarm-eval --controller ppo:...``."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm_env.scenario import load_scenario, scenario_from_dict
+from train.policy import PPOController
+
+ROOT = Path(__file__).parents[1]
+
+
+def _run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("run")
+    result = _run(
+        "-m", "train.ppo", "--algo", "ppo", "--scenario", "thesis", "--timesteps", "3000", "--out", str(out),
+        "--seed", "1", "--n-envs", "2", "--n-steps", "128", "--batch-size", "256", "--n-epochs", "2",
+        "--eval-every", "1500", "--eval-episodes", "1", "--eval-max-steps", "40", "--checkpoint-every", "1536",
+        "--no-progress",
+    )
+    assert result.returncode == 0, result.stderr
+    assert "swarm-train:" in result.stdout
+    return out
+
+
+def test_train_writes_model_settings_logs_and_checkpoints(trained):
+    assert (trained / "model.zip").is_file() and (trained / "learning_curve.png").stat().st_size > 10_000
+    record = json.loads((trained / "settings.json").read_text())
+    assert record["settings"]["seed"] == 1 and record["settings"]["n_envs"] == 2
+    assert record["num_envs"] == 2 * 3
+    # SB3 rounds up to whole rollouts: 4 rollouts of 128 steps x 6 robots.
+    assert record["timesteps_done"] == 4 * 128 * 6
+    assert record["task"]["n_neighbors"] == 3
+    assert len(record["evaluations"]) >= 2
+    assert {"success_rate", "collision_rate", "parked_fraction"} <= set(record["final_evaluation"])
+    assert list((trained / "checkpoints").glob("ppo_*_steps.zip"))
+    events = list((trained / "tb").rglob("events.out.tfevents.*"))
+    assert events
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(events[0].parent))
+    acc.Reload()
+    assert {"charts/eval_success_rate", "charts/eval_collision_rate"} <= set(acc.Tags()["scalars"])
+
+
+def test_swarm_eval_runs_the_trained_policy(trained, tmp_path):
+    out = tmp_path / "ppo.json"
+    model = trained / "model.zip"
+    result = _run(
+        "-m", "baselines.cli", "--controller", f"ppo:{model}", "--scenario", "thesis", "--episodes", "2",
+        "--max-steps", "50", "--json", str(out), "--no-progress",
+    )
+    assert result.returncode == 0, result.stderr
+    payload = json.loads(out.read_text())
+    assert payload["schema"] == "swarm-eval/1" and payload["controller"] == "ppo"
+    assert payload["settings"] == {"model": str(model), "deterministic": True}
+    assert len(payload["episodes"]) == 2
+    for episode in payload["episodes"]:
+        assert episode["steps"] <= 50 and episode["fallbacks"] == 0
+        assert len(episode["final_distance"]) == 3
+
+
+def test_controller_plans_one_motion_per_robot_from_the_env_observation(trained):
+    controller = PPOController("thesis", model=trained / "model.zip")
+    scenario = load_scenario("thesis")
+    plan = controller.plan(scenario.starts)
+    assert plan.modes.shape == (3, 1) and set(plan.modes.ravel()) <= {0, 1}
+    # The policy's input is the env's observation of the same poses.
+    from swarm_env.parking_v0 import parallel_env
+
+    env = parallel_env("thesis")
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_array_equal(controller.observations(env.state()), np.stack([obs[a] for a in env.agents]))
+    actions, _ = controller.model.predict(controller.observations(scenario.starts), deterministic=True)
+    np.testing.assert_array_equal(plan.modes[:, 0], actions)
+
+
+def test_controller_rejects_missing_files_and_mismatched_scenarios(trained, tmp_path):
+    with pytest.raises(ValueError, match="file not found"):
+        PPOController("thesis", model=tmp_path / "nope.zip")
+    bad = tmp_path / "bad.zip"
+    bad.write_text("not a zip")
+    with pytest.raises(ValueError, match="not a stable-baselines3 PPO"):
+        PPOController("thesis", model=bad)
+    raw = load_scenario("thesis").to_dict()
+    raw["robot"]["motions"] = [[1.0, -1.0], [-0.7, -1.0], [-1.0, -0.7]]
+    with pytest.raises(ValueError, match=r"3 motions \(Discrete\(3\)\)"):
+        PPOController(scenario_from_dict(raw), model=trained / "model.zip")
+    from stable_baselines3 import PPO
+
+    other = tmp_path / "cartpole.zip"
+    PPO("MlpPolicy", "CartPole-v1", n_steps=8, batch_size=8, device="cpu").save(other)
+    with pytest.raises(ValueError, match=r"observes Box.*\(4,\).*shape \(29,\)"):
+        PPOController("thesis", model=other)
+    with pytest.raises(ValueError, match="unknown setting"):
+        PPOController("thesis", model=trained / "model.zip", horizon=3)
+
+
+def test_only_ppo_is_accepted():
+    result = _run("-m", "train.ppo", "--algo", "sac", "--out", "unused", "--timesteps", "10")
+    assert result.returncode == 2 and "invalid choice: 'sac'" in result.stderr

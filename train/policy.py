@@ -1,0 +1,142 @@
+"""The trained PPO policy behind the common controller interface (``swarm-eval --controller ppo:PATH``).
+
+Every robot builds its observation with the task's own code (:class:`swarm_env.batched.Task`,
+the observation of the env and of the batched simulator) and the shared policy maps the
+stacked ``(N, obs_dim)`` batch to one motion per robot. A reactive policy has no horizon:
+the plan is the first motion of each robot, ``modes`` ``(N, 1)``, like the tube and greedy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3 import PPO
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+from baselines.base import Controller, Plan, build_settings
+from swarm_env.batched import Task, TaskSettings
+from swarm_env.scenario import Scenario
+
+#: TaskSettings fields that shape the observation (the others only shape the reward).
+OBSERVATION_FIELDS = ("n_neighbors", "n_obstacles_observed")
+
+
+@dataclass(frozen=True)
+class PPOSettings:
+    """Settings of the PPO controller.
+
+    Attributes:
+        model: path of the ``model.zip`` written by ``swarm-train`` (``"<memory>"`` for a
+            model passed as an object during training).
+        deterministic: take the most probable motion (``False``: sample from the policy).
+    """
+
+    model: str
+    deterministic: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.deterministic, bool):
+            raise ValueError(f"deterministic: expected a bool, got {self.deterministic!r}")
+
+
+def load_model(model: str | Path | PPO) -> PPO:
+    """A PPO model from a ``model.zip`` path (or the model itself), on CPU.
+
+    Raises:
+        ValueError: the file does not exist or is not an SB3 PPO archive.
+    """
+    if isinstance(model, PPO):
+        return model
+    path = Path(model)
+    if not path.is_file() and path.suffix != ".zip" and path.with_suffix(".zip").is_file():
+        path = path.with_suffix(".zip")
+    if not path.is_file():
+        raise ValueError(f"model: file not found: {str(model)!r}")
+    try:
+        return PPO.load(path, device="cpu")
+    except Exception as err:  # noqa: BLE001 - any unreadable archive is a bad argument
+        raise ValueError(f"model: {str(model)!r} is not a stable-baselines3 PPO model.zip ({err})") from None
+
+
+class PPOController(Controller):
+    """A trained shared policy: one ``model.predict`` on all robots' observations per step."""
+
+    name = "ppo"
+    settings_class = PPOSettings
+
+    def __init__(
+        self, scenario: Scenario | str | Path, model: str | Path | PPO, deterministic: bool = True, **settings: Any
+    ) -> None:
+        """Load the policy and check it fits the scenario.
+
+        Args:
+            scenario: the task the policy controls.
+            model: ``model.zip`` path, or a PPO object (used by the training-time evaluation).
+            deterministic: most probable motion (default) or a sample.
+            **settings: none other; rejected by name.
+
+        Raises:
+            ValueError: missing or unreadable file, or a model whose observation or action
+                space does not match the scenario (naming both shapes).
+        """
+        super().__init__(scenario)
+        torch.set_num_threads(1)
+        label = "<memory>" if isinstance(model, PPO) else str(model)
+        self.settings = build_settings(
+            self.settings_class, self.name, self.scenario, {"model": label, "deterministic": deterministic, **settings}
+        )
+        self.model = load_model(model)
+        saved = getattr(self.model, "swarm_task", None) or {}
+        self.task_settings = TaskSettings(**{k: saved[k] for k in OBSERVATION_FIELDS if k in saved})
+        self.task = Task(self.scenario, self.task_settings, 1)
+        expected_obs = (self.task_settings.obs_dim,)
+        if not isinstance(self.model.observation_space, spaces.Box) or self.model.observation_space.shape != (
+            expected_obs
+        ):
+            raise ValueError(
+                f"model: {label!r} observes {self.model.observation_space}, but scenario {self.scenario.name!r} "
+                f"gives per-robot observations of shape {expected_obs}"
+            )
+        n_motions = self.scenario.robot.n_motions
+        action_space = self.model.action_space
+        if not isinstance(action_space, spaces.Discrete) or int(action_space.n) != n_motions:
+            raise ValueError(
+                f"model: {label!r} acts in {action_space}, but scenario {self.scenario.name!r} has "
+                f"{n_motions} motions (Discrete({n_motions}))"
+            )
+
+    def observations(self, poses: np.ndarray) -> np.ndarray:
+        """Per-robot observations ``(N, obs_dim)`` at ``poses`` ``(N, 3)``, the env's own code."""
+        batch = np.asarray(poses, dtype=np.float64)[None]  # (1, N, 3)
+        return self.task.observe(batch, self.task.measure(batch))[0]
+
+    def plan(self, poses: np.ndarray) -> Plan:
+        """One motion per robot from the shared policy; cost = sum of squared goal distances, eq. (9)."""
+        obs = self.observations(poses)
+        actions, _ = self.model.predict(obs, deterministic=self.settings.deterministic)
+        cost = float(np.sum((np.asarray(poses)[:, :2] - self.scenario.goals) ** 2))
+        return Plan(np.asarray(actions, dtype=np.int64).reshape(-1, 1), cost, "feasible")
+
+
+class GoalFeatures(BaseFeaturesExtractor):
+    """The env's observation plus the goal's direction (unit vector) and log-distance.
+
+    Goal coordinates in metres shrink by two orders of magnitude between the start (a few
+    metres) and the goal tolerance (5 cm), so an MLP fed only the raw coordinates sees nearly
+    the same input in every direction close to the goal and cannot aim for the last few
+    centimetres. The unit vector ``(x, y) / d`` (observation entries 2-4) keeps the direction at
+    full scale at any distance; ``log(d)`` resolves the distance near zero. Part of the policy
+    network (saved in ``model.zip``), computed from the observation alone.
+    """
+
+    def __init__(self, observation_space: spaces.Box) -> None:
+        super().__init__(observation_space, features_dim=int(observation_space.shape[0]) + 3)
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        goal, distance = observations[:, 2:4], observations[:, 4:5].clamp_min(1e-4)
+        return torch.cat([observations, goal / distance, torch.log(distance)], dim=1)
