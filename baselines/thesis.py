@@ -35,6 +35,8 @@ class Experiment:
     seed_outcome: str
     #: Does the seed say the robots reach their goals? (the claim we compare against)
     seed_reaches_goals: bool
+    #: Where our formulation departs from the seed's, and why (empty: none).
+    our_changes: str = ""
 
 
 EXPERIMENTS = (
@@ -57,7 +59,19 @@ EXPERIMENTS = (
         "reaches the goals",
         True,
     ),
-    Experiment("tube", 6, "tube", {"disturbance": "none"}, {}, "reaches the goals, robots inside their tubes", True),
+    Experiment(
+        "tube",
+        6,
+        "tube",
+        {"disturbance": "none"},
+        {},
+        "reaches the goals, robots inside their tubes",
+        True,
+        "the reference QP (26) aims at a geodesic 'carrot' 1.5 N_p D_p ahead on a collision-free path instead of "
+        "the goal itself, and two references stalled head-on for 40 steps make one of them back off (our "
+        "additions): with the goal as target, two references stall for good at the inflated obstacles "
+        "(radius 0.15 + 0.055 + R_M), a local minimum of the convex QP (SPEC 5.4).",
+    ),
 )
 
 
@@ -71,6 +85,8 @@ def _describe_disturbance(scenario: Scenario) -> str:
 def _fmt(x: Any, digits: int = 3) -> str:
     if x is None:
         return "—"
+    if isinstance(x, float) and x.is_integer():
+        return str(int(x))
     if isinstance(x, float):
         return f"{x:.{digits}g}"
     return str(x)
@@ -167,6 +183,21 @@ def _report(rows: list[tuple[Experiment, Scenario, dict[str, Any], float]], tota
             notes.append(
                 f"- Tube MPC: R_M = {e0['tube_radius']} m; largest robot-to-reference distance seen "
                 f"{e0['max_reference_error']} m (must stay <= R_M)."
+            )
+        if s["success_rate"] < 1:
+            far = [
+                f"robot {i} ends {d:.2f} m from its goal"
+                for i, d in enumerate(e0["final_distance"])
+                if d > scenario.goal_tolerance
+            ]
+            notes.append(
+                f"- Fig. {exp.figure} ({exp.controller}), seed 0: "
+                + ("; ".join(far) if far else "all robots parked")
+                + f"; success in {s['success_rate']:.0%} of {s['episodes']} seeds."
+            )
+        if exp.our_changes:
+            notes.append(
+                f"- Fig. {exp.figure} ({exp.controller}) differs from the seed's formulation: {exp.our_changes}"
             )
         if agreement != "agrees":
             notes.append(

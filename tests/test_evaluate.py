@@ -17,11 +17,24 @@ from swarm_env.geometry import min_clearances
 from swarm_env.scenario import scenario_from_dict
 
 REQUIRED_EPISODE_KEYS = {
-    "seed", "success", "steps", "parked_step", "final_distance", "collisions", "min_robot_clearance",
-    "min_obstacle_clearance", "fallbacks", "solve_time_ms",
+    "seed",
+    "success",
+    "steps",
+    "parked_step",
+    "final_distance",
+    "collisions",
+    "min_robot_clearance",
+    "min_obstacle_clearance",
+    "fallbacks",
+    "solve_time_ms",
 }
 REQUIRED_SUMMARY_KEYS = {
-    "episodes", "success_rate", "collision_rate", "median_parked_step", "solve_time_ms_median", "solve_time_ms_p95",
+    "episodes",
+    "success_rate",
+    "collision_rate",
+    "median_parked_step",
+    "solve_time_ms_median",
+    "solve_time_ms_p95",
 }
 
 
@@ -138,10 +151,29 @@ def test_swarm_eval_reports_bad_input_clearly(capsys):
 def test_swarm_eval_console_script_runs_as_a_user_would(tmp_path):
     plot = tmp_path / "fig.png"
     proc = subprocess.run(
-        [sys.executable, "-m", "baselines.cli", "--controller", "greedy", "--episodes", "2",
-         "--disturbance", "additive", "--distribution", "gaussian", "--magnitude", "0.05",
-         "--max-steps", "30", "--plot", str(plot)],
-        capture_output=True, text=True, check=False, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "baselines.cli",
+            "--controller",
+            "greedy",
+            "--episodes",
+            "2",
+            "--disturbance",
+            "additive",
+            "--distribution",
+            "gaussian",
+            "--magnitude",
+            "0.05",
+            "--max-steps",
+            "30",
+            "--plot",
+            str(plot),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=120,
     )
     assert proc.returncode == 0, proc.stderr
     assert plot.stat().st_size > 10_000
