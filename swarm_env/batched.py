@@ -38,6 +38,8 @@ COLLISION_MODES = ("terminate", "continue")
 OWN_FEATURES = 5
 #: Entries of one neighbour or obstacle slot: x, y in the robot frame, clearance, presence.
 SLOT_FEATURES = 4
+#: Batch size from which the clearances are computed with the episode axis innermost.
+EPISODES_INNER = 16
 #: Added to obstacle clearances (m) to sort them after the robots in one pass; clearances
 #: closer than its spacing (1e-10 m) may come in either order, a tie for any purpose.
 OBSTACLE_KEY = 1.0e6
@@ -175,6 +177,7 @@ class Task:
         self.settings = settings
         n, k = scenario.n_robots, scenario.n_obstacles
         self._shape = (num_envs, n)
+        self._episodes_inner = num_envs >= EPISODES_INNER
         self._radius = scenario.robot.radius
         self._tolerance = scenario.goal_tolerance
         self._goals = scenario.goals
@@ -183,7 +186,13 @@ class Task:
         robot = scenario.robot
         self.neighbors = min(settings.n_neighbors, n - 1)
         self.obstacles = min(settings.n_obstacles_observed, k)
-        seen = self.neighbors + self.obstacles
+        self._seen = self.neighbors + self.obstacles
+        # One argsort orders both groups: obstacles are keyed past every robot, so the sorted
+        # entities are the N - 1 other robots, then the K obstacles (the robot itself, at +inf,
+        # last); the slots take the first of each group.
+        self._group_key = np.concatenate([np.zeros(n), np.full(k, OBSTACLE_KEY)])
+        self._slot_order = np.concatenate([np.arange(self.neighbors), n - 1 + np.arange(self.obstacles)])
+        self._slots_contiguous = self.neighbors == n - 1  # every other robot seen: a slice will do
         # Entity positions of each episode (x and y tables): robots, then obstacles, whose
         # entries never change. Robot (b, i) gathers the offsets and clearances of the entities
         # it sees from the flattened (B * N, N + K) tables, at row (b * N + i) * (N + K).
@@ -192,9 +201,8 @@ class Task:
         self._entity_x[:, n:] = scenario.obstacle_centers[:, 0]
         self._entity_y[:, n:] = scenario.obstacle_centers[:, 1]
         self._rows = (np.arange(num_envs * n) * (n + k)).reshape(num_envs, n, 1)
-        # Observation columns of the real (not padded) slots, in slot order (then the goal);
-        # the presence flags of those slots are constant, so every observation starts from a
-        # template.
+        # Observation columns of the real (not padded) slots, in slot order; the presence
+        # flags of those slots are constant, so every observation starts from a template.
         first_obstacle = OWN_FEATURES + SLOT_FEATURES * settings.n_neighbors
         slot_starts = np.concatenate(
             [
@@ -203,14 +211,10 @@ class Task:
             ]
         ).astype(np.int64)
         self._x_columns = slot_starts
-        self._group_key = np.concatenate([np.zeros(n), np.full(k, OBSTACLE_KEY)])
-        # Sorted robots (N - 1 of them) come first, then the obstacles.
-        self._slot_order = np.concatenate([np.arange(self.neighbors), n - 1 + np.arange(self.obstacles)])
         self._y_columns = slot_starts + 1
         self._clearance_columns = slot_starts + 2
         self._template = np.zeros((num_envs, n, settings.obs_dim), dtype=np.float32)
         self._template[..., slot_starts + 3] = 1.0
-        self._seen = seen
         # Event part of the reward, indexed by 4 collided + 2 parked + parked_before.
         w = settings
         self._progress_gain = w.progress_weight / (robot.max_speed * scenario.dt if robot.max_speed > 0 else 1.0)
@@ -222,13 +226,19 @@ class Task:
         positions = poses[..., :2]
         to_goal = self._goals - positions  # (B, N, 2)
         distance = np.hypot(to_goal[..., 0], to_goal[..., 1])
+        if self._episodes_inner:
+            # Pairwise broadcasting over (B, N, N, 2) runs fastest with the episode axis
+            # innermost (long loops); same values, a different memory order.
+            stored = np.empty((2, self._shape[1], self._shape[0]))
+            np.copyto(stored, positions.transpose(2, 1, 0))
+            positions = stored.transpose(2, 1, 0)
         robot_cl = robot_clearances(positions, self._radius)
         if len(self._radii):
             obstacle_cl = obstacle_clearances(positions, self._centers, self._radii, self._radius)
             clearance = np.concatenate([robot_cl, obstacle_cl], axis=-1)
         else:
             obstacle_cl = np.empty(self._shape + (0,))
-            clearance = robot_cl
+            clearance = np.ascontiguousarray(robot_cl)
         collided = _min_last(clearance) < 0.0
         return Measurements(
             to_goal, distance, robot_cl, obstacle_cl, clearance, distance <= self._tolerance, collided
@@ -256,10 +266,9 @@ class Task:
         if not self._seen:
             return out
         n = self._shape[1]
-        # One sort for both groups: obstacles keyed past every robot (the robot itself, at
-        # +inf, sorts last); within a group the order is by clearance.
         order = (m.clearance + self._group_key).argsort(axis=-1, kind="stable")
-        picked = self._rows + order.take(self._slot_order, axis=-1)  # (B, N, seen)
+        seen = order[..., : self._seen] if self._slots_contiguous else order.take(self._slot_order, axis=-1)
+        picked = self._rows + seen  # (B, N, seen)
         x, y = poses[..., 0].astype(np.float32), poses[..., 1].astype(np.float32)
         self._entity_x[:, :n] = x
         self._entity_y[:, :n] = y
@@ -485,7 +494,7 @@ class BatchedParking:
         """:meth:`step` for an int ``(B, N)`` array already validated, on running episodes."""
         noise = self._draw() if self._noisy else None
         moved = disturbed_step(
-            self.poses, self._v[actions], self._omega[actions], self.scenario.dt, self._disturbance, noise
+            self.poses, self._v.take(actions), self._omega.take(actions), self.scenario.dt, self._disturbance, noise
         )
         # Wrapped headings keep sin and cos on numpy's fast path (several times slower for
         # the hundreds of radians a spinning robot accumulates) and the state readable.

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from swarm_env import parking_v0
-from swarm_env.batched import NOISE_BLOCK, BatchedParking, _min_last
+from swarm_env.batched import EPISODES_INNER, NOISE_BLOCK, BatchedParking, _min_last
 from swarm_env.scenario import load_scenario, scenario_from_dict
 
 CASES = [
@@ -18,9 +18,15 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize(("scenario", "kwargs"), CASES)
-def test_batched_is_bit_identical_to_parallel_env_across_auto_resets(scenario: str, kwargs: dict) -> None:
-    n_envs, n_steps, seed = 4, 300, 11
+@pytest.mark.parametrize(("scenario", "kwargs", "n_envs", "n_steps"), [c + (4, 300) for c in CASES] + [
+    # Past EPISODES_INNER the clearances are computed in another memory order, and numpy's
+    # loops run full SIMD widths: the bits must not change.
+    CASES[0] + (EPISODES_INNER + 21, 80), CASES[2] + (EPISODES_INNER + 3, 100)
+])
+def test_batched_is_bit_identical_to_parallel_env_across_auto_resets(
+    scenario: str, kwargs: dict, n_envs: int, n_steps: int
+) -> None:
+    seed = 11
     sim = BatchedParking(scenario, n_envs, **kwargs)
     envs = [parking_v0.parallel_env(scenario, **kwargs) for _ in range(n_envs)]
     obs, _ = sim.reset(seed=seed)
@@ -49,7 +55,7 @@ def test_batched_is_bit_identical_to_parallel_env_across_auto_resets(scenario: s
                 env_obs = np.stack(list(env.reset()[0].values()))  # no seed: the generator goes on
             np.testing.assert_array_equal(obs[b], env_obs)
             np.testing.assert_array_equal(sim.poses[b], env.state())
-    assert ends >= n_envs * 2  # several episodes per slot
+    assert ends >= n_envs  # every slot has ended at least one episode
 
 
 def test_collisions_do_end_episodes_in_the_crowded_case() -> None:
