@@ -3,8 +3,8 @@
 Parameter sharing (SPEC section 7): every robot of every episode copy is one SB3
 sub-environment, so one policy acts for all robots and ``num_envs = copies * N``. Sub-environment
 ``c * N + i`` is robot ``i`` of copy ``c``; its observation is row ``i`` of the per-robot
-observation of :func:`swarm_env.batched.observe` (the env's own code), its reward the robot's
-reward of :func:`swarm_env.batched.reward`.
+observation of :meth:`swarm_env.batched.Task.observe` (the env's own code), its reward the robot's
+reward of :meth:`swarm_env.batched.Task.reward`.
 
 The copies are stepped by :class:`swarm_env.batched.BatchedParking`, many robots per numpy call.
 An episode ends for all robots of a copy at once (the team parks, collides or runs out of
