@@ -40,6 +40,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from swarm_env.scenario import Scenario, load_scenario
+from swarm_env.validation import check_number
 
 #: Grid steps of the 16-connected neighbourhood (one of each symmetric pair; edges are two-way).
 _STEPS = np.array([(1, 0), (0, 1), (1, 1), (1, -1), (2, 1), (1, 2), (2, -1), (1, -2)])
@@ -94,10 +95,10 @@ class GeodesicGuide:
             ("inflation", inflation, False), ("resolution", resolution, True),
             ("margin", margin, False), ("penalty", penalty, True),
         ):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-                raise ValueError(f"GeodesicGuide: {name}: expected a finite number, got {value!r}")
-            if value < 0 or (positive and value == 0):
-                raise ValueError(f"GeodesicGuide: {name}: must be {'> 0' if positive else '>= 0'}, got {value!r}")
+            try:
+                check_number(name, value, positive=positive)
+            except ValueError as err:
+                raise ValueError(f"GeodesicGuide: {err}") from None
         self.inflation = float(inflation)
         self.resolution = float(resolution)
         self.penalty = float(penalty)

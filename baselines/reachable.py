@@ -41,6 +41,7 @@ from shapely.geometry import MultiPolygon, Point, Polygon, box
 
 from baselines.auxiliary import SwitchedAffine
 from swarm_env.scenario import Scenario, load_scenario
+from swarm_env.validation import check_number
 
 #: Sides of the polygon circumscribing the disturbance disc.
 _DISC_SIDES = 32
@@ -91,10 +92,10 @@ def reachable_set(scenario: Scenario | str | Path, bound: float, limit: float = 
     """
     scenario = load_scenario(scenario)
     for name, value in (("disturbance_bound", bound), ("limit", limit)):
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or not np.isfinite(value):
-            raise ValueError(f"reachable_set: {name}: expected a finite number, got {value!r}")
-        if value <= 0:
-            raise ValueError(f"reachable_set: {name}: must be > 0, got {value!r}")
+        try:
+            check_number(name, value, positive=True)
+        except ValueError as err:
+            raise ValueError(f"reachable_set: {err}") from None
     robot = scenario.robot
     return _cached(robot.motions, robot.v_max, robot.wheel_base, scenario.dt, float(bound), float(limit))
 

@@ -69,29 +69,13 @@ from baselines.strategies import (
 )
 from swarm_env.dynamics import step
 from swarm_env.geometry import face_normals, polytope_margin
-from swarm_env.scenario import Scenario, load_scenario
+from swarm_env.scenario import Scenario
+from swarm_env.validation import check_bool, check_int, check_number
 
 #: Largest number of switching sequences per robot the engine enumerates.
 MAX_SEQUENCES = 1 << 16
 #: Slack of the pruning bounds (m), far above rounding and far below any geometry.
 _PRUNE_TOL = 1e-9
-
-
-def _check_int(name: str, value: Any, low: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-        raise ValueError(f"{name}: expected an integer >= {low}, got {value!r}")
-
-
-def _check_number(name: str, value: Any, *, positive: bool = False) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{name}: expected a finite number, got {value!r}")
-    if value < 0 or (positive and value == 0):
-        raise ValueError(f"{name}: must be {'> 0' if positive else '>= 0'}, got {value!r}")
-
-
-def _check_bool(name: str, value: Any) -> None:
-    if not isinstance(value, bool):
-        raise ValueError(f"{name}: expected true or false, got {value!r}")
 
 
 def _check_per_motion(name: str, value: Any) -> Any:
@@ -102,9 +86,9 @@ def _check_per_motion(name: str, value: Any) -> Any:
         if not value:
             raise ValueError(f"{name}: expected a number or a non-empty list of numbers, got {value!r}")
         for v in value:
-            _check_number(name, v)
+            check_number(name, v)
         return tuple(float(v) for v in value)
-    _check_number(name, value)
+    check_number(name, value)
     return float(value)
 
 
@@ -130,17 +114,17 @@ class SwitchingSettings:
     """Budget of the branch-and-bound per step (s); when hit, the best plan found is returned."""
 
     def __post_init__(self) -> None:
-        _check_int("horizon", self.horizon, 1)
-        _check_int("faces", self.faces, 3)
-        _check_int("blocking", self.blocking, 1)
+        check_int("horizon", self.horizon, 1)
+        check_int("faces", self.faces, 3)
+        check_int("blocking", self.blocking, 1)
         if self.blocking > self.horizon:
             raise ValueError(f"blocking: must be <= horizon = {self.horizon}, got {self.blocking!r}")
-        _check_bool("prune", self.prune)
-        _check_bool("terminal_cost", self.terminal_cost)
-        _check_number("terminal_weight", self.terminal_weight)
+        check_bool("prune", self.prune)
+        check_bool("terminal_cost", self.terminal_cost)
+        check_number("terminal_weight", self.terminal_weight)
         if self.guide_inflation is not None:
-            _check_number("guide_inflation", self.guide_inflation)
-        _check_number("time_limit", self.time_limit, positive=True)
+            check_number("guide_inflation", self.guide_inflation)
+        check_number("time_limit", self.time_limit, positive=True)
 
 
 @dataclass(frozen=True)
@@ -177,12 +161,20 @@ class StochasticSettings(SwitchingSettings):
             raise ValueError(f"epsilon: expected a probability in (0, 0.5), got {self.epsilon!r}")
         if self.quantile not in QUANTILES:
             raise ValueError(f"quantile: expected one of {QUANTILES}, got {self.quantile!r}")
-        _check_number("initial_variance", self.initial_variance)
+        check_number("initial_variance", self.initial_variance)
         object.__setattr__(self, "variance", _check_per_motion("variance", self.variance))
 
 
-def _per_motion(name: str, value: float | tuple[float, ...], speeds: np.ndarray, power: int) -> np.ndarray:
-    """A per-motion table ``(M,)`` from a setting: a list as is, a number scaled by speed."""
+def _per_motion(name: str, value: float | tuple[float, ...] | None, scenario: Scenario, power: int) -> np.ndarray:
+    """A per-motion table ``(M,)`` of ``D_M`` (``power`` 1) or ``Sigma_D`` (``power`` 2).
+
+    ``None``: the scenario disturbance's own bound or variance; a list: as is; a number: the
+    value of the fastest motion, scaled by ``|v_sigma|^power`` for the others.
+    """
+    speeds = scenario.robot.v
+    if value is None:
+        d = scenario.disturbance
+        return d.displacement_bound(speeds, scenario.dt) if power == 1 else d.variance(speeds, scenario.dt)
     if isinstance(value, tuple):
         if len(value) != len(speeds):
             raise ValueError(f"{name}: expected {len(speeds)} values (one per motion), got {list(value)!r}")
@@ -220,27 +212,18 @@ class _TimeLimit(Exception):
 class SwitchingMPC(Controller):
     """The engine: exact joint optimum of the switching integer program (SPEC 5.1-5.3).
 
-    Subclasses only pick the settings class and the three strategies.
+    Subclasses only pick the settings class and the three strategies (:meth:`strategies`).
 
     Args:
         scenario: a :class:`Scenario`, a built-in name or a path.
-        settings: a settings dataclass instance (built by the subclass).
-        propagation: uncertainty along a sequence (none, eq. 12, eq. 15).
-        stage_cost: eq. (9), (13) or (16).
-        margin: constraint tightening (none, eq. 14, eq. 18).
+        settings: overrides of the scenario's ``[controllers.<name>]`` settings.
     """
 
-    def __init__(
-        self,
-        scenario: Scenario | str | Path,
-        settings: SwitchingSettings,
-        propagation: Propagation,
-        stage_cost: StageCost,
-        margin: Margin,
-    ) -> None:
+    def __init__(self, scenario: Scenario | str | Path, **settings: Any) -> None:
         super().__init__(scenario)
-        self.settings = settings
-        self.propagation, self.stage_cost, self.margin = propagation, stage_cost, margin
+        self.settings = build_settings(self.settings_class, self.name, self.scenario, settings)
+        self.propagation, self.stage_cost, self.margin = self.strategies(self.scenario, self.settings)
+        settings = self.settings
         sc = self.scenario
         robot = sc.robot
         n_p, b = settings.horizon, settings.blocking
@@ -261,16 +244,16 @@ class SwitchingMPC(Controller):
         moves = step(origin, v, omega, sc.dt)[..., :2]  # one step of eq. (8) from heading `before`
         self._offsets = np.cumsum(moves, axis=1)  # (S, N_p, 2) positions at heading 0
         self._turned = turned
-        self.uncertainty = propagation.propagate(self.sequences)  # (S, N_p)
-        self._single_margin = margin.single(self.uncertainty)  # (S, N_p)
+        self.uncertainty = self.propagation.propagate(self.sequences)  # (S, N_p)
+        self._single_margin = self.margin.single(self.uncertainty)  # (S, N_p)
         self._normals = face_normals(settings.faces)
         self._symmetric = settings.faces % 2 == 0
         self._cos_half = math.cos(math.pi / settings.faces)
         # Reach bounds: no sequence moves a robot farther than `reach` within the horizon.
         self._reach = float(np.linalg.norm(self._offsets, axis=-1).max())
         u_max = self.uncertainty.max(axis=0)
-        self._single_max = float(margin.single(u_max).max())
-        self._pair_max = margin.pair(u_max, u_max)  # (N_p,) largest pair margin per step
+        self._single_max = float(self.margin.single(u_max).max())
+        self._pair_max = self.margin.pair(u_max, u_max)  # (N_p,) largest pair margin per step
         self._obstacle_rho = sc.obstacle_radii + robot.radius
         self._pair_rho = 2.0 * robot.radius
         self.guide = None
@@ -538,10 +521,9 @@ class NominalMPC(SwitchingMPC):
     name = "nominal"
     settings_class = SwitchingSettings
 
-    def __init__(self, scenario: Scenario | str | Path, **settings: Any) -> None:
-        sc = load_scenario(scenario)
-        config = build_settings(self.settings_class, self.name, sc, settings)
-        super().__init__(sc, config, Propagation(), StageCost(), Margin())
+    def strategies(self, scenario: Scenario, settings: SwitchingSettings) -> tuple[Propagation, StageCost, Margin]:
+        """No uncertainty, cost (9), no tightening."""
+        return Propagation(), StageCost(), Margin()
 
 
 class RobustMPC(SwitchingMPC):
@@ -555,16 +537,10 @@ class RobustMPC(SwitchingMPC):
     name = "robust"
     settings_class = RobustSettings
 
-    def __init__(self, scenario: Scenario | str | Path, **settings: Any) -> None:
-        sc = load_scenario(scenario)
-        config = build_settings(self.settings_class, self.name, sc, settings)
-        v = sc.robot.v
-        if config.disturbance_bound is None:
-            bound = sc.disturbance.displacement_bound(v, sc.dt)
-        else:
-            bound = _per_motion("disturbance_bound", config.disturbance_bound, v, 1)
-        self.disturbance_bound = bound
-        super().__init__(sc, config, BallPropagation(bound), WorstCaseCost(), BallMargin())
+    def strategies(self, scenario: Scenario, settings: RobustSettings) -> tuple[Propagation, StageCost, Margin]:
+        """Error ball radius ``R_t`` (12), worst-case cost (13), tightening by ``R_t`` (14)."""
+        self.disturbance_bound = _per_motion("disturbance_bound", settings.disturbance_bound, scenario, 1)
+        return BallPropagation(self.disturbance_bound), WorstCaseCost(), BallMargin()
 
 
 class StochasticMPC(SwitchingMPC):
@@ -577,19 +553,11 @@ class StochasticMPC(SwitchingMPC):
     name = "stochastic"
     settings_class = StochasticSettings
 
-    def __init__(self, scenario: Scenario | str | Path, **settings: Any) -> None:
-        sc = load_scenario(scenario)
-        config = build_settings(self.settings_class, self.name, sc, settings)
-        v = sc.robot.v
-        if config.variance is None:
-            variance = sc.disturbance.variance(v, sc.dt)
-        else:
-            variance = _per_motion("variance", config.variance, v, 2)
-        self.variance = variance
-        super().__init__(
-            sc,
-            config,
-            VariancePropagation(variance, config.initial_variance),
+    def strategies(self, scenario: Scenario, settings: StochasticSettings) -> tuple[Propagation, StageCost, Margin]:
+        """Variance (15), expected cost (16), chance constraints (18)-(19)."""
+        self.variance = _per_motion("variance", settings.variance, scenario, 2)
+        return (
+            VariancePropagation(self.variance, settings.initial_variance),
             ExpectedCost(),
-            ChanceMargin(config.epsilon, config.quantile),
+            ChanceMargin(settings.epsilon, settings.quantile),
         )

@@ -56,6 +56,7 @@ from baselines.guide import GeodesicGuide
 from baselines.reachable import reachable_set
 from swarm_env.geometry import face_normals, polytope_offsets
 from swarm_env.scenario import Scenario
+from swarm_env.validation import check_bool, check_choice, check_int, check_number
 
 SOLVERS = ("clarabel", "osqp")
 
@@ -84,23 +85,17 @@ class TubeSettings:
     """Steps two touching references may both stall before one of them yields (our addition)."""
 
     def __post_init__(self) -> None:
-        for name in ("horizon", "faces", "rate_faces", "yield_after"):
-            value = getattr(self, name)
-            low = 3 if name in ("faces", "rate_faces") else 1
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-                raise ValueError(f"tube: {name}: expected an integer >= {low}, got {value!r}")
-        for name in ("reference_rate", "disturbance_bound", "carrot_lookahead"):
-            value = getattr(self, name)
-            if value is None and name != "carrot_lookahead":
-                continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"tube: {name}: expected a finite number, got {value!r}")
-            if value <= 0:
-                raise ValueError(f"tube: {name}: must be > 0, got {value!r}")
-        if self.solver not in SOLVERS:
-            raise ValueError(f"tube: solver: expected one of {SOLVERS}, got {self.solver!r}")
-        if not isinstance(self.carrot, bool):
-            raise ValueError(f"tube: carrot: expected true or false, got {self.carrot!r}")
+        try:
+            for name in ("horizon", "faces", "rate_faces", "yield_after"):
+                check_int(name, getattr(self, name), 3 if name in ("faces", "rate_faces") else 1)
+            for name in ("reference_rate", "disturbance_bound", "carrot_lookahead"):
+                value = getattr(self, name)
+                if value is not None or name == "carrot_lookahead":
+                    check_number(name, value, positive=True)
+            check_choice("solver", self.solver, SOLVERS)
+            check_bool("carrot", self.carrot)
+        except ValueError as err:
+            raise ValueError(f"tube: {err}") from None
 
     def resolved(self, scenario: Scenario) -> TubeSettings:
         """The settings with the scenario-dependent defaults filled in and the rate split checked.
