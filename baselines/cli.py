@@ -42,7 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--controller",
         default="nominal",
-        help=f"one of {', '.join(CONTROLLERS)}, ppo:PATH (a trained model.zip) or 'all' (default: nominal)",
+        help=f"one of {', '.join(CONTROLLERS)}, ppo:PATH (a trained model.zip), 'all' (every built-in), "
+        "or a comma list such as 'all,ppo:PATH' (default: nominal)",
     )
     parser.add_argument(
         "--scenario", default="thesis", help="built-in name, TOML path or random:N=..,obstacles=..,seed=.."
@@ -85,6 +86,18 @@ def _settings_for(name: str, given: dict[str, Any], strict: bool) -> dict[str, A
         return {}
     accepted = {f.name for f in dataclasses.fields(controller_class(name).settings_class)}
     return {k: v for k, v in given.items() if k in accepted}
+
+
+def _controller_names(text: str) -> list[str]:
+    """``nominal``, ``all``, or a comma list such as ``all,ppo:run/model.zip`` (``all``: every built-in)."""
+    names: list[str] = []
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        for name in available_controllers() if item == "all" else [item]:
+            if name not in names:
+                names.append(name)
+    if not names:
+        raise ValueError(f"controller: expected a name, got {text!r}")
+    return names
 
 
 def format_table(results: list[dict[str, Any]]) -> str:
@@ -132,10 +145,11 @@ def _run(args: argparse.Namespace) -> int:
     if overrides:
         scenario = scenario.with_overrides(**overrides)
     given = {setting: getattr(args, flag) for flag, setting in SETTING_FLAGS.items() if getattr(args, flag) is not None}
-    names = available_controllers() if args.controller == "all" else [args.controller]
+    names = _controller_names(args.controller)
+    several = len(names) > 1
     results = []
     for name in names:
-        controller = make_controller(name, scenario, **_settings_for(name, given, strict=args.controller != "all"))
+        controller = make_controller(name, scenario, **_settings_for(name, given, strict=not several))
         result, episodes = evaluate(
             controller,
             scenario,
@@ -148,7 +162,7 @@ def _run(args: argparse.Namespace) -> int:
         if args.plot:
             from baselines.plots import plot_episode
 
-            path = args.plot if len(names) == 1 else args.plot.with_name(f"{args.plot.stem}_{name}{args.plot.suffix}")
+            path = args.plot if not several else args.plot.with_name(f"{args.plot.stem}_{name}{args.plot.suffix}")
             plot_episode(
                 episodes[0],
                 scenario,
@@ -158,7 +172,7 @@ def _run(args: argparse.Namespace) -> int:
             )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        payload: Any = results[0] if len(results) == 1 else {"schema": "swarm-eval-all/1", "results": results}
+        payload: Any = results[0] if not several else {"schema": "swarm-eval-all/1", "results": results}
         args.json.write_text(json.dumps(payload, indent=2) + "\n")
     print(format_table(results))
     return 0

@@ -140,11 +140,12 @@ class TubeMPC(Controller):
     """
 
     name = "tube"
+    settings_class = TubeSettings
 
     def __init__(self, scenario: Scenario | str | Path, **settings: Any) -> None:
         super().__init__(scenario)
         sc = self.scenario
-        self.settings = build_settings(TubeSettings, self.name, sc, settings).resolved(sc)
+        self.settings = build_settings(self.settings_class, self.name, sc, settings).resolved(sc)
         s = self.settings
         self.system = SwitchedAffine.from_robot(sc.robot, sc.dt)
         self.tube_radius = reachable_set(sc, s.disturbance_bound).radius

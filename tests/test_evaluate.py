@@ -178,3 +178,25 @@ def test_swarm_eval_console_script_runs_as_a_user_would(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert plot.stat().st_size > 10_000
     assert "Warning" not in proc.stderr
+
+
+def test_controller_lists_expand_all_once_in_order():
+    from baselines.cli import _controller_names
+    from baselines.registry import CONTROLLERS
+
+    assert _controller_names("all") == list(CONTROLLERS)
+    assert _controller_names("greedy,all,ppo:run/model.zip") == ["greedy"] + [
+        n for n in CONTROLLERS if n != "greedy"
+    ] + ["ppo:run/model.zip"]
+    with pytest.raises(ValueError, match="controller"):
+        _controller_names(",")
+
+
+def test_swarm_eval_all_prints_one_row_per_controller(tmp_path, capsys):
+    out = tmp_path / "all.json"
+    assert swarm_eval(["--controller", "greedy,nominal", "--max-steps", "5", "--json", str(out), "--no-progress"]) == 0
+    data = json.loads(out.read_text())
+    assert data["schema"] == "swarm-eval-all/1"
+    assert [r["controller"] for r in data["results"]] == ["greedy", "nominal"]
+    table = capsys.readouterr().out
+    assert "| greedy |" in table and "| nominal |" in table
