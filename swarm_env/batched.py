@@ -24,7 +24,8 @@ import numpy as np
 from gymnasium import spaces
 
 from swarm_env.dynamics import disturbed_step, draw_noise, wrap_angle
-from swarm_env.geometry import obstacle_clearances, robot_clearances
+from swarm_env.dynamics import step as nominal_step
+from swarm_env.geometry import disc_clearances
 from swarm_env.scenario import Scenario, load_scenario
 
 #: Steps of unit noise drawn per generator call; part of the random stream's definition.
@@ -40,9 +41,13 @@ OWN_FEATURES = 5
 SLOT_FEATURES = 4
 #: Batch size from which the clearances are computed with the episode axis innermost.
 EPISODES_INNER = 16
+#: Up to this many clearances per step, collisions are found by a count (fast for tiny
+#: arrays); beyond, by the column-wise minimum of :func:`_min_last`.
+SMALL_BATCH = 256
 #: Added to obstacle clearances (m) to sort them after the robots in one pass; clearances
 #: closer than its spacing (1e-10 m) may come in either order, a tie for any purpose.
 OBSTACLE_KEY = 1.0e6
+_ZERO = np.array(0.0)
 
 
 @dataclass(frozen=True)
@@ -125,22 +130,36 @@ class Measurements(NamedTuple):
     """What the task needs to know about a batch of poses (computed once per step).
 
     Attributes:
-        to_goal: ``(B, N, 2)`` goal minus position, world frame.
+        goal_rows: ``(2, B, N)`` goal minus position, world frame, x and y rows.
         distance: ``(B, N)`` distance to the goal.
-        robot_clearance: ``(B, N, N)`` pairwise clearances, ``+inf`` on the diagonal.
-        obstacle_clearance: ``(B, N, K)`` robot-obstacle clearances.
-        clearance: ``(B, N, N + K)`` both, robots first.
+        clearance: ``(B, N, N + K)`` robot-robot (``+inf`` on the diagonal), then
+            robot-obstacle clearances.
         parked: ``(B, N)`` within the goal tolerance.
         collided: ``(B, N)`` in collision with a robot or an obstacle (clearance < 0).
     """
 
-    to_goal: np.ndarray
+    goal_rows: np.ndarray
     distance: np.ndarray
-    robot_clearance: np.ndarray
-    obstacle_clearance: np.ndarray
     clearance: np.ndarray
     parked: np.ndarray
     collided: np.ndarray
+
+    # Views made on demand: the step itself never needs them, and each costs a few tenths
+    # of a microsecond.
+    @property
+    def to_goal(self) -> np.ndarray:
+        """``(B, N, 2)`` goal minus position, world frame."""
+        return self.goal_rows.transpose(1, 2, 0)
+
+    @property
+    def robot_clearance(self) -> np.ndarray:
+        """``(B, N, N)`` pairwise clearances, ``+inf`` on the diagonal."""
+        return self.clearance[..., : self.clearance.shape[-2]]
+
+    @property
+    def obstacle_clearance(self) -> np.ndarray:
+        """``(B, N, K)`` robot-obstacle clearances."""
+        return self.clearance[..., self.clearance.shape[-2] :]
 
 
 def _min_last(values: np.ndarray) -> np.ndarray:
@@ -159,12 +178,36 @@ def _min_last(values: np.ndarray) -> np.ndarray:
     return result
 
 
+def _all_last(flags: np.ndarray) -> np.ndarray:
+    """``flags.all(axis=-1)``; a count (a fast path of numpy) settles the usual all-or-none case."""
+    count = np.count_nonzero(flags)
+    if count == flags.size:
+        return np.ones(flags.shape[:-1], dtype=bool)
+    return np.zeros(flags.shape[:-1], dtype=bool) if count == 0 else flags.all(axis=-1)
+
+
+def _any_last(flags: np.ndarray) -> np.ndarray:
+    """``flags.any(axis=-1)``; a count settles the usual none case (an axis reduction costs more)."""
+    return flags.any(axis=-1) if np.count_nonzero(flags) else np.zeros(flags.shape[:-1], dtype=bool)
+
+
 class Task:
     """Measurement, observation and reward of the parking task for a fixed batch size.
 
-    Built once per simulator: the index arrays that gather each robot's nearest robots and
-    obstacles are precomputed, so a step costs a fixed, small number of array operations
-    (the single-env step is dominated by numpy call overhead, not by arithmetic).
+    Built once per simulator: the tables that turn one step into a fixed, small number of
+    array operations are precomputed here (the single-env step is dominated by numpy's
+    per-call overhead, about half a microsecond, not by arithmetic; so fewer, larger calls):
+
+    - robots and obstacles form one entity table, so both kinds of clearance come from one
+      :func:`~swarm_env.geometry.disc_clearances` call;
+    - the goal joins the entities as column 0 of the gather table, so the goal and the
+      observed entities are rotated into the robot frame by the same six operations;
+    - the observation is assembled by one ``take`` from a flat float32 table, whose padding
+      (a zero) and presence flags (a one) are constant entries;
+    - operands are precomputed at their full shape or as 0-d arrays, and views of the
+      buffers are made once, so that each call takes numpy's fast path.
+
+    Buffers reused across calls hold only intermediate values; every array returned is new.
 
     Args:
         scenario: the task.
@@ -177,72 +220,100 @@ class Task:
         self.settings = settings
         n, k = scenario.n_robots, scenario.n_obstacles
         self._shape = (num_envs, n)
-        self._episodes_inner = num_envs >= EPISODES_INNER
-        self._radius = scenario.robot.radius
-        self._tolerance = scenario.goal_tolerance
+        self._n = n
+        self._small = num_envs * n * (n + k) <= SMALL_BATCH
+        # Float64 operands as 0-d arrays: numpy converts a Python float at every call.
+        self._tolerance = np.array(scenario.goal_tolerance)
         self._goals = scenario.goals
-        self._centers = scenario.obstacle_centers
-        self._radii = scenario.obstacle_radii
         robot = scenario.robot
         self.neighbors = min(settings.n_neighbors, n - 1)
         self.obstacles = min(settings.n_obstacles_observed, k)
         self._seen = self.neighbors + self.obstacles
-        # One argsort orders both groups: obstacles are keyed past every robot, so the sorted
-        # entities are the N - 1 other robots, then the K obstacles (the robot itself, at +inf,
-        # last); the slots take the first of each group.
-        self._group_key = np.concatenate([np.zeros(n), np.full(k, OBSTACLE_KEY)])
-        self._slot_order = np.concatenate([np.arange(self.neighbors), n - 1 + np.arange(self.obstacles)])
-        self._slots_contiguous = self.neighbors == n - 1  # every other robot seen: a slice will do
-        # Entity positions of each episode (x and y tables): robots, then obstacles, whose
-        # entries never change. Robot (b, i) gathers the offsets and clearances of the entities
-        # it sees from the flattened (B * N, N + K) tables, at row (b * N + i) * (N + K).
-        self._entity_x = np.zeros((num_envs, n + k), dtype=np.float32)
-        self._entity_y = np.zeros((num_envs, n + k), dtype=np.float32)
-        self._entity_x[:, n:] = scenario.obstacle_centers[:, 0]
-        self._entity_y[:, n:] = scenario.obstacle_centers[:, 1]
-        self._rows = (np.arange(num_envs * n) * (n + k)).reshape(num_envs, n, 1)
-        # Observation columns of the real (not padded) slots, in slot order; the presence
-        # flags of those slots are constant, so every observation starts from a template.
-        first_obstacle = OWN_FEATURES + SLOT_FEATURES * settings.n_neighbors
-        slot_starts = np.concatenate(
-            [
-                OWN_FEATURES + SLOT_FEATURES * np.arange(self.neighbors),
-                first_obstacle + SLOT_FEATURES * np.arange(self.obstacles),
-            ]
-        ).astype(np.int64)
-        self._x_columns = slot_starts
-        self._y_columns = slot_starts + 1
-        self._clearance_columns = slot_starts + 2
-        self._template = np.zeros((num_envs, n, settings.obs_dim), dtype=np.float32)
-        self._template[..., slot_starts + 3] = 1.0
+        entities = n + k
+        # Entity centres (x and y rows): robots (rewritten at every call), then obstacles.
+        # From EPISODES_INNER episodes on, the episode axis is innermost in memory: the
+        # pairwise broadcasting over (B, N, N + K) then runs long loops (same values).
+        if num_envs >= EPISODES_INNER:
+            self._entities = np.empty((2, entities, num_envs)).transpose(0, 2, 1)
+        else:
+            self._entities = np.empty((2, num_envs, entities))
+        self._entities[:, :, n:] = scenario.obstacle_centers.T[:, None, :]
+        self._robots = self._entities[:, :, :n]  # views of persistent buffers, made once
+        # Clearance = centre distance - reach - margin: 2 R_rob - 0 between robots (-inf on
+        # the diagonal gives +inf for a robot and itself), R_obs - R_rob to an obstacle; the
+        # same two subtractions, in the same order, as robot_ and obstacle_clearances.
+        # Constants are stored at the full (B, N, N + K) shape: equal shapes take numpy's fast
+        # path, where broadcasting a tiny array costs about a microsecond more per call.
+        reach = np.concatenate([np.full((n, n), 2.0 * robot.radius), np.tile(scenario.obstacle_radii, (n, 1))], 1)
+        np.fill_diagonal(reach, -np.inf)
+        full = (num_envs, n, entities)
+        self._reach = np.broadcast_to(reach, full).copy()
+        self._margin = np.broadcast_to(np.concatenate([np.zeros(n), np.full(k, robot.radius)]), full).copy()
+        self._goals_t = np.broadcast_to(scenario.goals.T[:, None, :], (2, num_envs, n)).copy()
+        # Gather table, per robot: column 0 the goal, columns 1.. the entities; rows x and y
+        # (world-frame offsets, float32) and the value (distance to the goal, clearances).
+        # Entities are ordered by a stable argsort of their clearance, the obstacles keyed
+        # past every robot and the goal (-inf) before everything: the first columns of the
+        # order are the goal, the other robots, then the obstacles (the robot itself, +inf, last).
+        self._gather = np.zeros((3, num_envs, n, 1 + entities), dtype=np.float32)
+        self._gather_flat = self._gather.reshape(3, -1)
+        self._goal_offsets, self._goal_value = self._gather[:2, :, :, 0], self._gather[2, :, :, 0]
+        self._entity_offsets, self._entity_values = self._gather[:2, :, :, 1:], self._gather[2, :, :, 1:]
+        entities32 = np.empty((2, num_envs, entities), dtype=np.float32)
+        entities32[:, :, n:] = scenario.obstacle_centers.T[:, None, :]
+        self._robots32 = entities32[:, :, :n]
+        self._entity_columns32, self._robot_rows32 = entities32[:, :, None, :], entities32[:, :, :n, None]
+        key = np.empty((num_envs, n, 1 + entities))
+        key[..., 0] = -np.inf
+        self._key, self._entity_key = key, key[..., 1:]
+        self._group_key = np.broadcast_to(np.concatenate([np.zeros(n), np.full(k, OBSTACLE_KEY)]), full).copy()
+        picked = np.concatenate([[0], 1 + np.arange(self.neighbors), n + np.arange(self.obstacles)])
+        self._picked = picked
+        self._picked_prefix = len(picked) if np.array_equal(picked, np.arange(len(picked))) else 0
+        self._rows = (np.arange(num_envs * n) * (1 + entities)).reshape(num_envs, n, 1)
+        # The heading of robot (b, i), repeated for each of its picked columns: the rotation
+        # then multiplies arrays of equal shapes (cos and sin of the copies are the same values).
+        width = len(picked)
+        self._heading_index = np.repeat(np.arange(num_envs * n), width).reshape(num_envs, n, width)
+        # One flat float32 table that the observation is taken from in one call: blocks of
+        # (B, N, 1 + seen) for the picked x, y and value, the x and y in the robot frame, cos
+        # and sin, then a zero (padding) and a one (presence flags).
+        block = num_envs * n * width
+        self._table = np.zeros(7 * block + 2, dtype=np.float32)
+        self._table[-1] = 1.0
+        blocks = self._table[: 7 * block].reshape(7, num_envs, n, width)
+        self._picked_block, self._picked_x, self._picked_y = blocks[:3], blocks[0], blocks[1]
+        self._frame_x, self._frame_y, self._cos, self._sin = blocks[3], blocks[4], blocks[5], blocks[6]
+        where = np.arange(7 * block).reshape(7, num_envs, n, width)  # table index of each block entry
+        index = np.full((num_envs, n, settings.obs_dim), 7 * block, dtype=np.int64)  # the zero
+        index[..., 0], index[..., 1] = where[5, ..., 0], where[6, ..., 0]  # cos, sin
+        index[..., 2], index[..., 3], index[..., 4] = where[3, ..., 0], where[4, ..., 0], where[2, ..., 0]
+        slots = np.concatenate([np.arange(self.neighbors), settings.n_neighbors + np.arange(self.obstacles)])
+        for j, slot in enumerate(slots, start=1):
+            first = OWN_FEATURES + SLOT_FEATURES * slot
+            index[..., first], index[..., first + 1] = where[3, ..., j], where[4, ..., j]
+            index[..., first + 2], index[..., first + 3] = where[2, ..., j], 7 * block + 1
+        self._observation_index = index
         # Event part of the reward, indexed by 4 collided + 2 parked + parked_before.
         w = settings
-        self._progress_gain = w.progress_weight / (robot.max_speed * scenario.dt if robot.max_speed > 0 else 1.0)
+        self._progress_gain = np.array(
+            w.progress_weight / (robot.max_speed * scenario.dt if robot.max_speed > 0 else 1.0)
+        )
         events = np.array([-w.time_penalty, -w.time_penalty - w.park_bonus, w.park_bonus, 0.0])
         self._event_reward = np.concatenate([events, events - w.collision_penalty])
 
     def measure(self, poses: np.ndarray) -> Measurements:
         """Distances, clearances (SPEC section 3), parked and collided flags of ``poses`` ``(B, N, 3)``."""
-        positions = poses[..., :2]
-        to_goal = self._goals - positions  # (B, N, 2)
-        distance = np.hypot(to_goal[..., 0], to_goal[..., 1])
-        if self._episodes_inner:
-            # Pairwise broadcasting over (B, N, N, 2) runs fastest with the episode axis
-            # innermost (long loops); same values, a different memory order.
-            stored = np.empty((2, self._shape[1], self._shape[0]))
-            np.copyto(stored, positions.transpose(2, 1, 0))
-            positions = stored.transpose(2, 1, 0)
-        robot_cl = robot_clearances(positions, self._radius)
-        if len(self._radii):
-            obstacle_cl = obstacle_clearances(positions, self._centers, self._radii, self._radius)
-            clearance = np.concatenate([robot_cl, obstacle_cl], axis=-1)
+        robots = self._robots
+        robots[...] = poses[..., :2].transpose(2, 0, 1)
+        to_goal = self._goals_t - robots  # (2, B, N): x and y rows
+        distance = np.hypot(to_goal[0], to_goal[1])
+        clearance = disc_clearances(robots, self._entities, self._reach, self._margin)
+        if self._small:
+            collided = _any_last(clearance < _ZERO)
         else:
-            obstacle_cl = np.empty(self._shape + (0,))
-            clearance = np.ascontiguousarray(robot_cl)
-        collided = _min_last(clearance) < 0.0
-        return Measurements(
-            to_goal, distance, robot_cl, obstacle_cl, clearance, distance <= self._tolerance, collided
-        )
+            collided = _min_last(clearance) < _ZERO
+        return Measurements(to_goal, distance, clearance, distance <= self._tolerance, collided)
 
     def observe(self, poses: np.ndarray, m: Measurements) -> np.ndarray:
         """Per-robot observation ``(B, N, obs_dim)`` float32 (layout in :class:`swarm_env.env.ParkingEnv`).
@@ -253,34 +324,29 @@ class Task:
         """
         # The observation is float32, so it is computed in float32 throughout: several times
         # faster trigonometry and half the memory traffic at B = 1024.
-        theta = poses[..., 2].astype(np.float32)
-        cos, sin = np.cos(theta), np.sin(theta)
-        to_goal = m.to_goal.astype(np.float32)
-        gx, gy = to_goal[..., 0], to_goal[..., 1]
-        out = self._template.copy()
-        out[..., 0] = cos
-        out[..., 1] = sin
-        out[..., 2] = cos * gx + sin * gy  # goal in the robot frame
-        out[..., 3] = cos * gy - sin * gx
-        out[..., 4] = m.distance
-        if not self._seen:
-            return out
-        n = self._shape[1]
-        order = (m.clearance + self._group_key).argsort(axis=-1, kind="stable")
-        seen = order[..., : self._seen] if self._slots_contiguous else order.take(self._slot_order, axis=-1)
-        picked = self._rows + seen  # (B, N, seen)
-        x, y = poses[..., 0].astype(np.float32), poses[..., 1].astype(np.float32)
-        self._entity_x[:, :n] = x
-        self._entity_y[:, :n] = y
-        dx = self._entity_x[:, None, :] - x[..., None]  # (B, N, N + K), world frame
-        dy = self._entity_y[:, None, :] - y[..., None]
-        # ndarray.take gathers an order of magnitude faster than fancy indexing here.
-        vx, vy = dx.reshape(-1).take(picked), dy.reshape(-1).take(picked)  # (B, N, seen)
-        c, s = cos[..., None], sin[..., None]
-        out[..., self._x_columns] = c * vx + s * vy  # robot frame
-        out[..., self._y_columns] = c * vy - s * vx
-        out[..., self._clearance_columns] = m.clearance.reshape(-1).take(picked)
-        return out
+        theta = poses[..., 2].astype(np.float32).take(self._heading_index)  # (B, N, 1 + seen)
+        cos, sin = self._cos, self._sin
+        np.cos(theta, out=cos)
+        np.sin(theta, out=sin)
+        self._goal_offsets[...] = m.goal_rows
+        self._goal_value[...] = m.distance
+        picked = self._picked_block
+        if self._seen:
+            self._robots32[...] = poses[..., :2].transpose(2, 0, 1)
+            np.subtract(self._entity_columns32, self._robot_rows32, out=self._entity_offsets)
+            self._entity_values[...] = m.clearance
+            np.add(m.clearance, self._group_key, out=self._entity_key)
+            order = self._key.argsort(axis=-1, kind="stable")
+            order = order[..., : self._picked_prefix] if self._picked_prefix else order.take(self._picked, axis=-1)
+            # ndarray.take gathers an order of magnitude faster than fancy indexing here;
+            # "clip" (the indices are valid) writes straight into the table, unbuffered.
+            self._gather_flat.take(self._rows + order, axis=1, out=picked, mode="clip")
+        else:
+            picked[...] = self._gather[..., :1]
+        dx, dy = self._picked_x, self._picked_y
+        np.add(cos * dx, sin * dy, out=self._frame_x)
+        np.subtract(cos * dy, sin * dx, out=self._frame_y)
+        return self._table.take(self._observation_index)
 
     def reward(self, previous: Measurements, current: Measurements) -> np.ndarray:
         """Per-robot reward ``(B, N)`` of one step (documented in :class:`swarm_env.env.ParkingEnv`).
@@ -290,7 +356,12 @@ class Task:
         differences of a potential, so a robot gains nothing by going back and forth. The
         last three depend only on three flags and are looked up in a table of 8 values.
         """
-        events = 4 * current.collided + 2 * current.parked + previous.parked
+        # Flags viewed as uint8 and added to themselves: additions of equal types and shapes
+        # are numpy's fast path (no casts to int64, no scalar operands).
+        collided, parked = current.collided.view(np.uint8), current.parked.view(np.uint8)
+        events = collided + collided + parked
+        events += events
+        events += previous.parked.view(np.uint8)
         return self._progress_gain * (previous.distance - current.distance) + self._event_reward.take(events)
 
 
@@ -385,6 +456,7 @@ class BatchedParking:
         self.poses = self._stored.transpose(1, 2, 0)
         self.poses[...] = self.scenario.starts
         self.episode_steps = np.zeros(self.num_envs, dtype=np.int64)
+        self._one_step = np.ones(self.num_envs, dtype=np.int64)
         self.generators = [np.random.default_rng() for _ in range(self.num_envs)]
         self._noise = np.zeros((self.num_envs, NOISE_BLOCK, self.n_robots, 3)) if self._noisy else None
         self._noise_next = np.full(self.num_envs, NOISE_BLOCK, dtype=np.int64)
@@ -492,28 +564,31 @@ class BatchedParking:
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
         """:meth:`step` for an int ``(B, N)`` array already validated, on running episodes."""
-        noise = self._draw() if self._noisy else None
-        moved = disturbed_step(
-            self.poses, self._v.take(actions), self._omega.take(actions), self.scenario.dt, self._disturbance, noise
-        )
+        v, omega = self._v.take(actions), self._omega.take(actions)
+        if self._noisy:
+            moved = disturbed_step(self.poses, v, omega, self.scenario.dt, self._disturbance, self._draw())
+        else:  # what disturbed_step does without a disturbance, minus a call and a check
+            moved = nominal_step(self.poses, v, omega, self.scenario.dt)
         # Wrapped headings keep sin and cos on numpy's fast path (several times slower for
         # the hundreds of radians a spinning robot accumulates) and the state readable.
         moved[..., 2] = wrap_angle(moved[..., 2])
         np.copyto(self._stored, moved.transpose(2, 0, 1))
-        self.episode_steps += 1
+        self.episode_steps += self._one_step  # an array of ones: no scalar conversion
         previous, m = self._measured, self.task.measure(self.poses)
         self._measured = m
         rewards = self.task.reward(previous, m)
-        terminated = m.parked.all(axis=-1)
+        terminated = _all_last(m.parked)
         if self._terminate_on_collision:
-            terminated |= m.collided.any(axis=-1)
-        truncated = (self.episode_steps >= self._max_steps) & ~terminated
+            terminated |= _any_last(m.collided)
+        truncated = self.episode_steps >= self._max_steps
+        if np.count_nonzero(truncated):  # else all False already
+            truncated &= ~terminated
         obs = self.task.observe(self.poses, m)
         infos: dict[str, np.ndarray] = {
             "pose": moved, "distance": m.distance, "parked": m.parked, "collided": m.collided,
         }
         done = terminated | truncated
-        if done.any():
+        if np.count_nonzero(done):  # a fast path of numpy, unlike any()
             if self.autoreset:
                 infos["final_obs"] = np.where(done[:, None, None], obs, np.float32(0.0))
                 infos["_final_obs"] = done

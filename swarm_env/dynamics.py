@@ -14,6 +14,7 @@ import numpy as np
 
 #: Below this |omega| (rad/s) the arc of eq. (8) is replaced by its straight-line limit.
 _OMEGA_EPS = 1e-12
+_OMEGA_EPS_ARRAY = np.array(_OMEGA_EPS)  # a 0-d operand is not converted at every call
 
 
 def motion_table(wheels: np.ndarray, v_max: float, wheel_base: float) -> tuple[np.ndarray, np.ndarray]:
@@ -48,8 +49,10 @@ def step(poses: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> np.n
     v = np.asarray(v, dtype=np.float64)
     omega = np.asarray(omega, dtype=np.float64)
     theta_next = theta + dt * omega
-    turning = np.abs(omega) > _OMEGA_EPS
-    if turning.all():  # the usual case; skipping the straight-line branch gives the same bits
+    turning = np.abs(omega) > _OMEGA_EPS_ARRAY
+    # The usual case; skipping the straight-line branch gives the same bits. (Counting is a
+    # fast path of numpy, several times cheaper than ``all()`` on a few robots.)
+    if np.count_nonzero(turning) == turning.size:
         dx = v * (np.sin(theta_next) - np.sin(theta)) / omega
         dy = v * (np.cos(theta) - np.cos(theta_next)) / omega
     else:
@@ -57,8 +60,9 @@ def step(poses: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> np.n
         dx = np.where(turning, v * (np.sin(theta_next) - np.sin(theta)) / safe_omega, v * dt * np.cos(theta))
         dy = np.where(turning, v * (np.cos(theta) - np.cos(theta_next)) / safe_omega, v * dt * np.sin(theta))
     # Filling a preallocated array is several times cheaper than stack(broadcast_arrays(...))
-    # for the few-robot case, and gives the same bits.
-    out = np.empty(np.broadcast(x, dx, theta_next).shape + (3,))
+    # for the few-robot case, and gives the same bits. dx already has the full broadcast
+    # shape of poses, v and omega.
+    out = np.empty(dx.shape + (3,))
     out[..., 0] = x + dx
     out[..., 1] = y + dy
     out[..., 2] = theta_next
@@ -181,6 +185,15 @@ def disturbed_step(
     return np.concatenate([position, theta[..., None]], axis=-1)
 
 
+_PI = np.array(np.pi)
+_TWO_PI = np.array(2.0 * np.pi)
+
+
 def wrap_angle(theta: np.ndarray) -> np.ndarray:
     """Heading wrapped to ``[-pi, pi)``."""
-    return (np.asarray(theta) + np.pi) % (2.0 * np.pi) - np.pi
+    theta = np.asarray(theta)
+    if theta.dtype == np.float64:
+        # 0-d array operands skip the conversion of a Python float (a third of the cost of
+        # each call on a few robots); the same values, but they would promote float32.
+        return (theta + _PI) % _TWO_PI - _PI
+    return (theta + np.pi) % (2.0 * np.pi) - np.pi

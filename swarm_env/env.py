@@ -242,8 +242,11 @@ class ParkingEnv(ParallelEnv):
         if not isinstance(actions, dict) or actions.keys() != self._agent_set:
             self._reject(actions)
         motions = [actions[a] for a in agents]
+        n_motions = self._n_motions
         for motion in motions:
-            if not (isinstance(motion, _INTEGER_TYPES) and 0 <= motion < self._n_motions) or isinstance(motion, bool):
+            # Plain ints in range pass here; anything else (numpy integers, 0-d arrays, and
+            # the errors, bool included) goes through _coerce.
+            if type(motion) is not int or not 0 <= motion < n_motions:
                 motions = self._coerce(actions)
                 break
         obs, rewards, terminated, truncated, info = self._sim.step_unchecked(np.array([motions], dtype=np.int64))
@@ -265,15 +268,14 @@ class ParkingEnv(ParallelEnv):
         return result
 
     def _infos(self, poses: np.ndarray, info: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
-        distance = info["distance"][0].tolist()
-        parked = info["parked"][0].tolist()
-        collided = info["collided"][0].tolist()
+        # One zip over ready lists: indexing the arrays per agent costs more than building the dicts.
+        rows = zip(
+            self.possible_agents, poses, self._goals, info["distance"][0].tolist(), info["parked"][0].tolist(),
+            info["collided"][0].tolist(), strict=True,
+        )
         return {
-            agent: {
-                "pose": poses[i], "goal": self._goals[i], "distance": distance[i],
-                "parked": parked[i], "collided": collided[i],
-            }
-            for i, agent in enumerate(self.possible_agents)
+            agent: {"pose": pose, "goal": goal, "distance": distance, "parked": parked, "collided": collided}
+            for agent, pose, goal, distance, parked, collided in rows
         }
 
     def _reject(self, actions: Any) -> None:

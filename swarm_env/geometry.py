@@ -9,6 +9,39 @@ from __future__ import annotations
 import numpy as np
 
 
+def disc_clearances(
+    points: np.ndarray, centers: np.ndarray, reach: np.ndarray | float, margin: np.ndarray | float
+) -> np.ndarray:
+    """Clearances ``|p_i - q_j| - reach_j - margin_j`` between points and disc centres.
+
+    The one implementation of the clearances of SPEC section 3, for robots and obstacles
+    alike. Coordinates come first (``x`` and ``y`` rows), so both are differenced in one
+    array operation, and the environment can hand over robots and obstacles as one table
+    and get both kinds of clearance at once (numpy's per-call overhead, not arithmetic,
+    dominates the few-robot case).
+
+    Args:
+        points: ``(2, ..., N)`` point coordinates (robot centres).
+        centers: ``(2, ..., M)`` disc centre coordinates.
+        reach: subtracted first, broadcastable to ``(..., N, M)`` (``2 R_rob`` for a robot,
+            ``R_obs`` for an obstacle; ``-inf`` gives ``+inf``, used for a robot and itself).
+        margin: subtracted second (``0`` for a robot, ``R_rob`` for an obstacle).
+
+    Returns:
+        ``(..., N, M)`` clearances.
+    """
+    diff = points[..., :, None] - centers[..., None, :]  # (2, ..., N, M)
+    square = diff * diff
+    return np.sqrt(square[0] + square[1]) - reach - margin
+
+
+def _coordinates_first(positions: np.ndarray) -> np.ndarray:
+    """``(..., N, 2)`` positions as a ``(2, ..., N)`` view (``np.moveaxis`` costs microseconds)."""
+    positions = np.asarray(positions)
+    last = positions.ndim - 1
+    return positions.transpose((last, *range(last)))
+
+
 def robot_clearances(positions: np.ndarray, robot_radius: float) -> np.ndarray:
     """Pairwise robot clearances ``|p_i - p_j| - 2 R_rob``.
 
@@ -19,9 +52,8 @@ def robot_clearances(positions: np.ndarray, robot_radius: float) -> np.ndarray:
     Returns:
         ``(..., N, N)`` clearances, ``+inf`` on the diagonal.
     """
-    diff = positions[..., :, None, :] - positions[..., None, :, :]  # (..., N, N, 2)
-    dist = np.sqrt(np.einsum("...k,...k->...", diff, diff))
-    clearance = dist - 2.0 * robot_radius
+    points = _coordinates_first(positions)
+    clearance = disc_clearances(points, points, 2.0 * robot_radius, 0.0)
     n = positions.shape[-2]
     clearance[..., np.arange(n), np.arange(n)] = np.inf
     return clearance
@@ -41,8 +73,10 @@ def obstacle_clearances(
     Returns:
         ``(..., N, K)`` clearances.
     """
-    diff = positions[..., :, None, :] - centers  # (..., N, K, 2)
-    return np.sqrt(np.einsum("...k,...k->...", diff, diff)) - radii - robot_radius
+    points = _coordinates_first(positions)
+    # (2, 1, ..., 1, K): the coordinate axis first, then broadcast over the leading axes of positions.
+    centers = np.asarray(centers).T.reshape((2,) + (1,) * (points.ndim - 2) + (-1,))
+    return disc_clearances(points, centers, radii, robot_radius)
 
 
 def min_clearances(

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from swarm_env import parking_v0
-from swarm_env.batched import EPISODES_INNER, NOISE_BLOCK, BatchedParking, _min_last
+from swarm_env.batched import EPISODES_INNER, NOISE_BLOCK, BatchedParking, Task, _all_last, _any_last, _min_last
+from swarm_env.geometry import obstacle_clearances, robot_clearances
 from swarm_env.scenario import load_scenario, scenario_from_dict
 
 CASES = [
@@ -163,3 +164,31 @@ def test_spaces_and_memory_scale_with_the_batch() -> None:
 def test_min_last_is_the_minimum(shape: tuple[int, ...]) -> None:
     values = np.random.default_rng(0).normal(size=shape)
     np.testing.assert_array_equal(_min_last(values), values.min(axis=-1))
+
+
+@pytest.mark.parametrize("fill", [None, False, True])
+def test_all_and_any_last_match_numpy(fill: bool | None) -> None:
+    flags = np.random.default_rng(1).random((7, 4)) < 0.5
+    if fill is not None:
+        flags[...] = fill
+    np.testing.assert_array_equal(_all_last(flags), flags.all(axis=-1))
+    np.testing.assert_array_equal(_any_last(flags), flags.any(axis=-1))
+    assert _all_last(np.zeros((3, 0), dtype=bool)).all()  # all() of nothing is True
+    assert not _any_last(np.zeros((3, 0), dtype=bool)).any()
+
+
+@pytest.mark.parametrize("num_envs", [1, EPISODES_INNER + 5])
+def test_one_clearance_table_is_bit_identical_to_the_geometry_functions(num_envs: int) -> None:
+    # The task computes robot and obstacle clearances in one call; the bits must be those of
+    # robot_clearances and obstacle_clearances (collisions and observations depend on them).
+    scenario = load_scenario("random:N=5,obstacles=3,seed=7")
+    task = Task(scenario, BatchedParking(scenario).settings, num_envs)
+    rng = np.random.default_rng(3)
+    poses = np.concatenate([rng.uniform(-2, 2, (num_envs, 5, 2)), rng.uniform(-3, 3, (num_envs, 5, 1))], axis=-1)
+    m = task.measure(poses)
+    r = scenario.robot.radius
+    np.testing.assert_array_equal(m.robot_clearance, robot_clearances(poses[..., :2], r))
+    centers, radii = scenario.obstacle_centers, scenario.obstacle_radii
+    np.testing.assert_array_equal(m.obstacle_clearance, obstacle_clearances(poses[..., :2], centers, radii, r))
+    np.testing.assert_array_equal(m.to_goal, scenario.goals - poses[..., :2])
+    np.testing.assert_array_equal(m.collided, (m.clearance < 0).any(axis=-1))
