@@ -16,7 +16,6 @@ where the previous one ended within a block). One generator call per episode eve
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 from typing import Any, NamedTuple
 
@@ -27,6 +26,7 @@ from swarm_env.dynamics import disturbed_step, draw_noise, wrap_angle
 from swarm_env.dynamics import step as nominal_step
 from swarm_env.geometry import disc_clearances
 from swarm_env.scenario import Scenario, load_scenario
+from swarm_env.validation import check_choice, check_int, check_number
 
 #: Steps of unit noise drawn per generator call; part of the random stream's definition.
 NOISE_BLOCK = 64
@@ -76,18 +76,11 @@ class TaskSettings:
     collision_penalty: float = 20.0
 
     def __post_init__(self) -> None:
-        if self.collision not in COLLISION_MODES:
-            raise ValueError(f"collision: expected one of {COLLISION_MODES}, got {self.collision!r}")
+        check_choice("collision", self.collision, COLLISION_MODES)
         for name in ("n_neighbors", "n_obstacles_observed"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-                raise ValueError(f"{name}: expected an integer >= 0, got {value!r}")
+            check_int(name, getattr(self, name), 0)
         for name in ("progress_weight", "park_bonus", "time_penalty", "collision_penalty"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"{name}: expected a finite number, got {value!r}")
-            if value < 0:
-                raise ValueError(f"{name}: must be >= 0, got {value!r}")
+            check_number(name, getattr(self, name))
 
     @property
     def obs_dim(self) -> int:
@@ -470,9 +463,7 @@ class BatchedParking:
 
     @max_steps.setter
     def max_steps(self, value: int) -> None:
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
-            raise ValueError(f"max_steps: expected an integer > 0, got {value!r}")
-        self._max_steps = int(value)
+        self._max_steps = check_int("max_steps", value, 1)
 
     @property
     def measurements(self) -> Measurements:

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarm_env.validation import check_number
+
 #: Below this |omega| (rad/s) the arc of eq. (8) is replaced by its straight-line limit.
 _OMEGA_EPS = 1e-12
 _OMEGA_EPS_ARRAY = np.array(_OMEGA_EPS)  # a 0-d operand is not converted at every call
@@ -98,11 +100,7 @@ class Disturbance:
                 f"disturbance.distribution: unknown distribution {self.distribution!r}; expected one of {DISTRIBUTIONS}"
             )
         for name in ("magnitude", "heading"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-                raise ValueError(f"disturbance.{name}: expected a finite number, got {value!r}")
-            if value < 0:
-                raise ValueError(f"disturbance.{name}: must be >= 0, got {value!r}")
+            check_number(f"disturbance.{name}", getattr(self, name))
 
     @property
     def active(self) -> bool:

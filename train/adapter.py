@@ -40,6 +40,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from swarm_env.batched import BatchedParking
 from swarm_env.scenario import Scenario, load_scenario, random_scenario
+from swarm_env.validation import check_int
 
 #: Random-scenario seeds at or above this value are never drawn in training: held-out tests use them.
 HELD_OUT_SEED_BASE = 1_000_000_000
@@ -70,9 +71,7 @@ class RandomScenarios:
 
     def __post_init__(self) -> None:
         for name in ("n_robots", "min_obstacles", "max_obstacles"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < (name == "n_robots"):
-                raise ValueError(f"{name}: expected an integer >= {int(name == 'n_robots')}, got {value!r}")
+            check_int(name, getattr(self, name), int(name == "n_robots"))
         if self.max_obstacles < self.min_obstacles:
             raise ValueError(
                 f"max_obstacles: must be >= min_obstacles ({self.min_obstacles}), got {self.max_obstacles}"
