@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -327,10 +328,14 @@ class TubeMPC(Controller):
         status = "error"
         for solver in order:
             try:
-                if solver == "clarabel":
-                    self.problem.solve(solver=cp.CLARABEL)
-                else:
-                    self.problem.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-6, eps_rel=1e-6, polish=True)
+                # cvxpy warns on OPTIMAL_INACCURATE; the status below handles it, once per step
+                # it would only be noise in a long closed loop.
+                with warnings.catch_warnings():
+                    warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+                    if solver == "clarabel":
+                        self.problem.solve(solver=cp.CLARABEL)
+                    else:
+                        self.problem.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-6, eps_rel=1e-6, polish=True)
             except cp.error.SolverError:
                 status = "error"
                 continue
