@@ -21,27 +21,20 @@ import time
 import cvxpy as cp
 import numpy as np
 
+from baselines.evaluate import run_episode
 from baselines.switching import NominalMPC, RobustMPC, StochasticMPC, SwitchingMPC
-from swarm_env.dynamics import disturbed_step, draw_noise
 from swarm_env.scenario import Scenario, load_scenario, random_scenario
 
 BUDGET_MS = 100.0
 
 
 def closed_loop(ctrl: SwitchingMPC, sc: Scenario, steps: int, seed: int) -> tuple[list[float], list[np.ndarray]]:
-    """Run ``steps`` control steps (or until parked); solve times (ms) and the visited states."""
-    rng = np.random.default_rng(seed)
-    ctrl.reset()
-    poses = sc.starts.copy()
-    states = []
-    for _ in range(steps):
-        states.append(poses)
-        modes = np.array(list(ctrl.act(poses).values()))
-        noise = draw_noise(rng, (sc.n_robots,), sc.disturbance.distribution) if sc.disturbance.active else None
-        poses = disturbed_step(poses, sc.robot.v[modes], sc.robot.omega[modes], sc.dt, sc.disturbance, noise)
-        if np.all(np.linalg.norm(poses[:, :2] - sc.goals, axis=1) <= sc.goal_tolerance):
-            break
-    return list(ctrl.stats.solve_times_ms), states
+    """Run ``steps`` control steps (or until parked) in the shared evaluator's loop.
+
+    Returns the solve times (ms) and the visited states.
+    """
+    episode = run_episode(ctrl, sc, seed, max_steps=steps)
+    return list(ctrl.stats.solve_times_ms), list(episode.trajectory[:-1])
 
 
 def brute_force(ctrl: SwitchingMPC, poses: np.ndarray) -> float:

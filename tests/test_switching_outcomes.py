@@ -1,68 +1,37 @@
 """Closed-loop outcomes of the switching MPCs at ``N_p = 8`` (issue 3, "How it is judged").
 
-The loop is simulated here directly with :func:`swarm_env.dynamics.disturbed_step`,
-:func:`swarm_env.dynamics.draw_noise` and :func:`swarm_env.geometry.min_clearances`, one
-seeded generator per episode. To keep the suite fast, the 20-seed runs are shortened where
-the outcome is decided early: robust episodes run 600 steps (the seed's robust controller does
-not park; it is the collision count that is judged), random-scenario episodes 400 steps
-(collisions are judged, parking only reported). Full-length numbers are in the README.
+Episodes run through the shared evaluator (:func:`baselines.evaluate.run_episode`: the
+PettingZoo env, its seeded disturbance, collisions on the true geometry, violations of the
+polytopes of eq. (10) on the true positions). To keep the suite fast, the 20-seed runs are
+shortened where the outcome is decided early: robust episodes run 600 steps (the seed's robust
+controller does not park; it is the collision count that is judged), random-scenario episodes
+400 steps (collisions are judged, parking only reported). Full-length numbers are in the README.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from baselines.evaluate import run_episode
 from baselines.switching import NominalMPC, RobustMPC, StochasticMPC, SwitchingMPC
-from swarm_env.dynamics import disturbed_step, draw_noise
-from swarm_env.geometry import face_normals, min_clearances, polytope_margin
 from swarm_env.scenario import Scenario, load_scenario, random_scenario
 
 THESIS = load_scenario("thesis")
 
 
-@dataclass
-class Outcome:
-    parked_step: int | None
-    collisions: int
-    violation_rate: float
-    fallbacks: int
-    final_distance: np.ndarray
-
-
-def run(ctrl: SwitchingMPC, sc: Scenario, seed: int = 0, max_steps: int | None = None) -> Outcome:
-    """One episode; a collision step counts once, a violation is a true position inside a polytope."""
-    rng = np.random.default_rng(seed)
-    ctrl.reset()
-    poses = sc.starts.copy()
-    normals = face_normals(ctrl.settings.faces)
-    r_rob = sc.robot.radius
-    collisions = violations = steps = 0
-    parked = None
-    for t in range(max_steps or sc.max_steps):
-        modes = np.array(list(ctrl.act(poses).values()))
-        noise = draw_noise(rng, (sc.n_robots,), sc.disturbance.distribution) if sc.disturbance.active else None
-        poses = disturbed_step(poses, sc.robot.v[modes], sc.robot.omega[modes], sc.dt, sc.disturbance, noise)
-        robots, obstacles = min_clearances(poses[:, :2], sc.obstacle_centers, sc.obstacle_radii, r_rob)
-        collisions += bool(robots.min() < 0 or obstacles.min() < 0)
-        inside = np.zeros(sc.n_robots, dtype=bool)
-        if sc.n_obstacles:
-            margins = polytope_margin(
-                poses[:, None, :2], sc.obstacle_centers[None], sc.obstacle_radii[None] + r_rob, normals
-            )
-            inside |= (margins < 0).any(axis=1)
-        pair = polytope_margin(poses[:, None, :2], poses[None, :, :2], 2 * r_rob, normals)
-        np.fill_diagonal(pair, np.inf)
-        inside |= (pair < 0).any(axis=1)
-        violations += int(inside.sum())
-        steps += 1
-        distance = np.linalg.norm(poses[:, :2] - sc.goals, axis=1)
-        if np.all(distance <= sc.goal_tolerance):
-            parked = t + 1
-            break
-    return Outcome(parked, collisions, violations / (steps * sc.n_robots), ctrl.stats.fallbacks, distance)
+def run(ctrl: SwitchingMPC, sc: Scenario, seed: int = 0, max_steps: int | None = None) -> SimpleNamespace:
+    """One evaluated episode, with the record's fields as attributes."""
+    record = run_episode(ctrl, sc, seed, max_steps=max_steps).record
+    return SimpleNamespace(
+        parked_step=record["parked_step"],
+        collisions=record["collisions"],
+        violation_rate=record["constraint_violation_rate"],
+        fallbacks=record["fallbacks"],
+        final_distance=np.array(record["final_distance"]),
+    )
 
 
 def test_nominal_parks_the_thesis_robots_without_collision():
@@ -96,10 +65,11 @@ def test_stochastic_parks_in_most_seeds_with_violations_below_epsilon():
 
 
 def test_terminal_cost_lets_the_stochastic_controller_park_every_seed():
-    # Without it 3 of 20 seeds stall (README); the geodesic cost-to-go removes those local minima.
+    # Without it some seeds stall behind an obstacle (README); the geodesic cost-to-go removes
+    # those local minima of the short horizon.
     sc = THESIS.with_overrides(disturbance="multiplicative", distribution="gaussian", magnitude=0.4)
     ctrl = StochasticMPC(sc, horizon=8, terminal_cost=True)
-    outcomes = [run(ctrl, sc, seed) for seed in (10, 11, 17)]
+    outcomes = [run(ctrl, sc, seed) for seed in range(20)]
     assert all(o.parked_step is not None and o.collisions == 0 for o in outcomes)
 
 
