@@ -110,7 +110,7 @@ def _cached(
     escape = outward_escape(system, bound, limit)
     if escape is not None:
         raise ValueError(
-            f"reachable_set: disturbance_bound = {bound!r} m per step: the reachable set of the "
+            f"reachable_set: disturbance_bound = {bound:.6g} m per step: the reachable set of the "
             f"auxiliary closed loop (24) is not bounded within {limit} m (a disturbance sequence "
             f"pushing outward takes |z| from 0 past {limit} m in {escape} steps); lower disturbance_bound"
         )
@@ -205,13 +205,13 @@ def _iterate(system: SwitchedAffine, bound: float, limit: float) -> ReachableSet
         radius = float(np.max(np.linalg.norm(shapely.get_coordinates(reached), axis=1)))
         if radius > limit:
             raise ValueError(
-                f"reachable_set: disturbance_bound = {bound!r} m per step: the reachable set of the "
+                f"reachable_set: disturbance_bound = {bound:.6g} m per step: the reachable set of the "
                 f"auxiliary closed loop (24) is not bounded within {limit} m (it reached "
                 f"{radius:.3f} m after {iteration} iterations); lower disturbance_bound"
             )
         if frontier.area < _AREA_TOL:
             return ReachableSet(radius, reached, bound, iteration)
     raise ValueError(
-        f"reachable_set: disturbance_bound = {bound!r} m per step: the set iteration did not stop "
+        f"reachable_set: disturbance_bound = {bound:.6g} m per step: the set iteration did not stop "
         f"growing within {_MAX_ITERATIONS} iterations (radius {radius:.3f} m)"
     )

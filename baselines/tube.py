@@ -110,8 +110,8 @@ class TubeSettings:
         bound = rate + d_d if self.disturbance_bound is None else self.disturbance_bound
         if rate + d_d > bound * (1.0 + 1e-9):
             raise ValueError(
-                f"tube: disturbance_bound: {bound!r} m per step is smaller than reference_rate + D_d = "
-                f"{rate!r} + {d_d!r} = {rate + d_d!r}; the tube needs D_p + D_d <= D_M (SPEC 5.4)"
+                f"tube: disturbance_bound: {bound:.6g} m per step is smaller than reference_rate + D_d = "
+                f"{rate:.6g} + {d_d:.6g} = {rate + d_d:.6g}; the tube needs D_p + D_d <= D_M (SPEC 5.4)"
             )
         return dataclasses.replace(self, reference_rate=float(rate), disturbance_bound=float(bound))
 
@@ -149,7 +149,14 @@ class TubeMPC(Controller):
         self.settings = build_settings(self.settings_class, self.name, sc, settings).resolved(sc)
         s = self.settings
         self.system = SwitchedAffine.from_robot(sc.robot, sc.dt)
-        self.tube_radius = reachable_set(sc, s.disturbance_bound).radius
+        try:
+            self.tube_radius = reachable_set(sc, s.disturbance_bound).radius
+        except ValueError as err:
+            d_d = disturbance_displacement(sc)
+            raise ValueError(
+                f"tube: {err} (here D_M = reference_rate {s.reference_rate:.6g} + the scenario's disturbance "
+                f"bound D_d {d_d:.6g}; a smaller reference_rate or disturbance gives a bounded tube)"
+            ) from None
         self._normals = face_normals(s.faces)
         self._obstacle_rho = sc.obstacle_radii + sc.robot.radius + self.tube_radius  # (K,)
         self._pair_rho = 2.0 * (sc.robot.radius + self.tube_radius)
