@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import time
-
 import cvxpy as cp
 import numpy as np
 import pytest
 
 from baselines.base import SAFE_MOTION
+from baselines.evaluate import run_episode
 from baselines.reachable import reachable_set
 from baselines.tube import TubeMPC, TubeSettings
 from swarm_env.dynamics import disturbed_step, draw_noise
-from swarm_env.geometry import min_clearances
 from swarm_env.scenario import load_scenario, random_scenario
 
 THESIS = load_scenario("thesis")
@@ -139,34 +137,12 @@ def test_robots_stay_in_their_tubes_under_bounded_additive_disturbance():
 
 def test_thesis_tube_experiment_parks_all_robots_without_collision(thesis_tube):
     """Seed figure 6: no disturbance, D_p = 0.4 T a_1, robots inside their tubes."""
-    controller = thesis_tube
-    controller.reset()
-    scenario = THESIS
-    poses = scenario.starts.copy()
-    v, omega = scenario.robot.v, scenario.robot.omega
-    r_rob = scenario.robot.radius
-    start = time.perf_counter()
-    parked_step = None
-    worst_error = min_robot = min_obstacle = np.inf
-    worst_error = 0.0
-    for k in range(scenario.max_steps):
-        modes = _modes(controller, poses)
-        worst_error = max(worst_error, float(np.linalg.norm(poses[:, :2] - controller.references, axis=1).max()))
-        poses = disturbed_step(poses, v[modes], omega[modes], scenario.dt, scenario.disturbance, None)
-        robots, obstacles = min_clearances(poses[:, :2], scenario.obstacle_centers, scenario.obstacle_radii, r_rob)
-        min_robot, min_obstacle = min(min_robot, robots.min()), min(min_obstacle, obstacles.min())
-        if np.all(np.linalg.norm(poses[:, :2] - scenario.goals, axis=1) <= scenario.goal_tolerance):
-            parked_step = k + 1
-            break
-    wall = time.perf_counter() - start
-    print(
-        f"thesis tube: parked at step {parked_step}, min clearances {min_robot:.3f} / {min_obstacle:.3f} m, "
-        f"max reference error {worst_error:.3f} m, solve {controller.stats.solve_time_summary()}, wall {wall:.1f} s"
-    )
-    assert parked_step is not None
-    assert min_robot > 0 and min_obstacle > 0
-    assert worst_error <= controller.tube_radius
-    assert controller.stats.fallbacks == 0
+    record = run_episode(thesis_tube, THESIS, seed=0).record
+    print(f"thesis tube: {record}")
+    assert record["success"] and record["parked_step"] is not None
+    assert record["min_robot_clearance"] > 0 and record["min_obstacle_clearance"] > 0
+    assert record["max_reference_error"] <= thesis_tube.tube_radius
+    assert record["fallbacks"] == 0
 
 
 def test_no_bounded_tube_for_the_seeds_multiplicative_disturbance_is_a_clear_error():
