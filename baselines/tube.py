@@ -154,8 +154,9 @@ class TubeMPC(Controller):
         except ValueError as err:
             d_d = disturbance_displacement(sc)
             raise ValueError(
-                f"tube: {err} (here D_M = reference_rate {s.reference_rate:.6g} + the scenario's disturbance "
-                f"bound D_d {d_d:.6g}; a smaller reference_rate or disturbance gives a bounded tube)"
+                f"tube: {err} (here reference_rate {s.reference_rate:.6g} + the scenario's disturbance bound "
+                f"D_d {d_d:.6g} <= disturbance_bound {s.disturbance_bound:.6g}; a smaller reference_rate or "
+                "disturbance gives a bounded tube)"
             ) from None
         self._normals = face_normals(s.faces)
         self._obstacle_rho = sc.obstacle_radii + sc.robot.radius + self.tube_radius  # (K,)

@@ -148,5 +148,6 @@ def test_thesis_tube_experiment_parks_all_robots_without_collision(thesis_tube):
 def test_no_bounded_tube_for_the_seeds_multiplicative_disturbance_is_a_clear_error():
     # D_p = 0.4 T a_1 plus D_d = 0.4 a_1 T gives D_M = 0.0136 m per step: no bounded reachable set.
     sc = load_scenario("thesis").with_overrides(disturbance="multiplicative", distribution="bounded", magnitude=0.4)
-    with pytest.raises(ValueError, match=r"tube: .*0\.0136.*not bounded.*reference_rate 0\.0068.*D_d 0\.0068"):
+    expected = r"tube: .*0\.0136.*not bounded.*reference_rate 0\.0068.*D_d 0\.0068 <= disturbance_bound 0\.0136"
+    with pytest.raises(ValueError, match=expected):
         TubeMPC(sc)

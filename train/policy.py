@@ -21,6 +21,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from baselines.base import Controller, Plan, build_settings
 from swarm_env.batched import Task, TaskSettings
 from swarm_env.scenario import Scenario
+from swarm_env.validation import check_bool
 
 #: TaskSettings fields that shape the observation (the others only shape the reward).
 OBSERVATION_FIELDS = ("n_neighbors", "n_obstacles_observed")
@@ -40,8 +41,7 @@ class PPOSettings:
     deterministic: bool = True
 
     def __post_init__(self) -> None:
-        if not isinstance(self.deterministic, bool):
-            raise ValueError(f"deterministic: expected a bool, got {self.deterministic!r}")
+        check_bool("deterministic", self.deterministic)
 
 
 def load_model(model: str | Path | PPO) -> PPO:
