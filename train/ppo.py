@@ -33,7 +33,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Check
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 from tqdm.auto import tqdm
 
-from baselines.evaluate import evaluate
+from baselines.evaluate import evaluate, summarize
 from swarm_env.scenario import Scenario, load_scenario
 from train.adapter import ParkingVecEnv, RandomScenarios, held_out_scenarios
 from train.policy import GoalFeatures, PPOController
@@ -206,9 +206,10 @@ class SharedEvaluation(BaseCallback):
             )
             records += result["episodes"]
         distances = np.concatenate([e["final_distance"] for e in records])
+        summary = summarize(records)
         return {
-            "success_rate": float(np.mean([e["success"] for e in records])),
-            "collision_rate": float(np.mean([e["collisions"] > 0 for e in records])),
+            "success_rate": float(summary["success_rate"]),
+            "collision_rate": float(summary["collision_rate"]),
             "parked_fraction": float(np.mean(distances <= self.scenario.goal_tolerance)),
             "final_distance": float(distances.mean()),
         }
