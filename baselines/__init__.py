@@ -1,7 +1,7 @@
 """Reference controllers for swarm_env: the seed's four switching MPCs, the greedy law, the evaluator.
 
 ``from baselines import NominalMPC, RobustMPC, StochasticMPC, TubeMPC, GreedyController``;
-each is built as ``Ctrl(scenario, **settings)`` and follows :class:`baselines.base.Controller`.
+each is built as ``Ctrl(scenario, **settings)`` and follows :class:`swarm_env.evaluation.controller.Controller`.
 Names load lazily, so importing the package does not import cvxpy.
 """
 
@@ -11,8 +11,6 @@ import importlib
 from typing import Any
 
 _EXPORTS = {
-    "Controller": "baselines.base",
-    "Plan": "baselines.base",
     "GreedyController": "baselines.greedy",
     "NominalMPC": "baselines.switching",
     "RobustMPC": "baselines.switching",
@@ -20,8 +18,6 @@ _EXPORTS = {
     "TubeMPC": "baselines.tube",
     "reachable_set": "baselines.reachable",
     "GeodesicGuide": "baselines.guide",
-    "evaluate": "baselines.evaluate",
-    "make_controller": "baselines.registry",
 }
 
 __all__ = sorted(_EXPORTS)

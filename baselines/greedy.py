@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from baselines.auxiliary import SwitchedAffine, auxiliary_modes
-from baselines.base import Controller, Plan, build_settings
+from swarm_env.evaluation.controller import Controller, Plan, build_settings
 from swarm_env.scenario import Scenario
 
 

@@ -92,8 +92,10 @@ class GeodesicGuide:
         self.scenario = load_scenario(scenario)
         inflation = self.scenario.robot.radius if inflation is None else inflation
         for name, value, positive in (
-            ("inflation", inflation, False), ("resolution", resolution, True),
-            ("margin", margin, False), ("penalty", penalty, True),
+            ("inflation", inflation, False),
+            ("resolution", resolution, True),
+            ("margin", margin, False),
+            ("penalty", penalty, True),
         ):
             try:
                 check_number(name, value, positive=positive)
@@ -225,9 +227,8 @@ class GeodesicGuide:
         base = (robot * ny + i0[..., 1]) * nx + i0[..., 0]
         flat = self.distances.reshape(-1)
         tx, ty = t[..., 0], t[..., 1]
-        value = (
-            (1 - ty) * ((1 - tx) * flat[base] + tx * flat[base + 1])
-            + ty * ((1 - tx) * flat[base + nx] + tx * flat[base + nx + 1])
+        value = (1 - ty) * ((1 - tx) * flat[base] + tx * flat[base + 1]) + ty * (
+            (1 - tx) * flat[base + nx] + tx * flat[base + nx + 1]
         )
         return value + self.penalty * (outside + self._depth(points))
 

@@ -53,7 +53,6 @@ from typing import Any
 
 import numpy as np
 
-from baselines.base import Controller, Plan, build_settings
 from baselines.guide import GeodesicGuide
 from baselines.strategies import (
     QUANTILES,
@@ -68,6 +67,7 @@ from baselines.strategies import (
     WorstCaseCost,
 )
 from swarm_env.dynamics import step
+from swarm_env.evaluation.controller import Controller, Plan, build_settings
 from swarm_env.geometry import face_normals, polytope_margin
 from swarm_env.scenario import Scenario
 from swarm_env.validation import check_bool, check_int, check_number
@@ -468,8 +468,9 @@ class SwitchingMPC(Controller):
             best_cost = float(sum(sorted_cost[r][spin[r]] for r in group))
             best = dict(spin)
 
-        def search(level: int, domains: dict[int, np.ndarray], first: dict[int, int], partial: float,
-                   chosen: dict[int, int]) -> None:
+        def search(
+            level: int, domains: dict[int, np.ndarray], first: dict[int, int], partial: float, chosen: dict[int, int]
+        ) -> None:
             nonlocal best_cost, best, nodes
             r = order[level]
             rest = order[level + 1 :]

@@ -18,8 +18,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from baselines.evaluate import evaluate
-from baselines.registry import make_controller
+from swarm_env.evaluation.registry import make_controller
+from swarm_env.evaluation.runner import evaluate
 from swarm_env.scenario import Scenario, load_scenario
 
 
@@ -110,7 +110,7 @@ def _agreement(exp: Experiment, summary: dict[str, Any]) -> str:
 
 def run(out: Path, seeds: int = 10, animate: bool = False, max_steps: int | None = None, quiet: bool = False) -> Path:
     """Run the four experiments, write figures, JSON and ``thesis.md`` into ``out``."""
-    from baselines.plots import animate_episode, plot_episode
+    from swarm_env.evaluation.plots import animate_episode, plot_episode
 
     out.mkdir(parents=True, exist_ok=True)
     base = load_scenario("thesis")
@@ -133,11 +133,10 @@ def run(out: Path, seeds: int = 10, animate: bool = False, max_steps: int | None
         wall = time.perf_counter() - t0
         result["experiment"] = {"figure": exp.figure, "seed_outcome": exp.seed_outcome, "wall_time_s": round(wall, 1)}
         (out / f"{exp.key}.json").write_text(json.dumps(result, indent=2) + "\n")
-        tube_radius = getattr(controller, "tube_radius", None)
         title = f"Fig. {exp.figure}: {exp.controller} MPC"
-        plot_episode(runs[0], scenario, out / f"{exp.key}.png", title=title, tube_radius=tube_radius)
+        plot_episode(runs[0], scenario, out / f"{exp.key}.png", title=title)
         if animate:
-            animate_episode(runs[0], scenario, out / f"{exp.key}.gif", title=title, tube_radius=tube_radius)
+            animate_episode(runs[0], scenario, out / f"{exp.key}.gif", title=title)
         rows.append((exp, scenario, result, wall))
         if not quiet:
             s = result["summary"]

@@ -52,9 +52,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from baselines.auxiliary import SwitchedAffine, auxiliary_modes
-from baselines.base import Controller, Plan, build_settings
 from baselines.guide import GeodesicGuide
 from baselines.reachable import reachable_set
+from swarm_env.evaluation.controller import Controller, Plan, build_settings
 from swarm_env.geometry import face_normals, polytope_offsets
 from swarm_env.scenario import Scenario
 from swarm_env.validation import check_bool, check_choice, check_int, check_number
@@ -289,9 +289,7 @@ class TubeMPC(Controller):
             paths = {r: self._geodesic_path(current, r) for r in (a, b)}
             history = np.asarray(self._history)
             # Clearance of each one's way back (its history) from the other's way forward.
-            back_clear = {
-                r: min(_distance_to_path(q, paths[o]) for q in history[::10, r]) for r, o in ((a, b), (b, a))
-            }
+            back_clear = {r: min(_distance_to_path(q, paths[o]) for q in history[::10, r]) for r, o in ((a, b), (b, a))}
             yielder = a if back_clear[a] >= back_clear[b] else b
             passer = b if yielder == a else a
             self._yielding[yielder] = (paths[passer], 2 * s.yield_after)

@@ -21,8 +21,8 @@ import time
 import cvxpy as cp
 import numpy as np
 
-from baselines.evaluate import run_episode
 from baselines.switching import NominalMPC, RobustMPC, StochasticMPC, SwitchingMPC
+from swarm_env.evaluation.runner import run_episode
 from swarm_env.scenario import Scenario, load_scenario, random_scenario
 
 BUDGET_MS = 100.0
@@ -132,8 +132,10 @@ def main() -> None:
         print(f"| {cls.name} | {label} | {len(times)} | {med:.3f} | {p95:.3f} | {mx:.2f} | {ok} (2 / 10) |")
 
     print("\n## Random scenarios (nominal, N_p = 8), against T = 100 ms; peers on sampled states\n")
-    print("| N | obstacles | steps | median | p95 | max | p95 / T | time limit hit | engine on peer states "
-          "| brute force | MILP (HiGHS) |")
+    print(
+        "| N | obstacles | steps | median | p95 | max | p95 / T | time limit hit | engine on peer states "
+        "| brute force | MILP (HiGHS) |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     cases = [(3, 2), (6, 3), (12, 4), (24, 6)]
     for n, k in cases:

@@ -525,14 +525,10 @@ class BatchedParking:
         bad = (array < 0) | (array >= self._n_motions)
         if bad.any():
             b, i = np.argwhere(bad)[0]
-            raise ValueError(
-                f"actions[{b}, {i}] (robot_{i}): motion {array[b, i]!r} is not in [0, {self._n_motions})"
-            )
+            raise ValueError(f"actions[{b}, {i}] (robot_{i}): motion {array[b, i]!r} is not in [0, {self._n_motions})")
         return array.astype(np.int64, copy=False)
 
-    def step(
-        self, actions: Any
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
         """Apply one motion per robot in every episode.
 
         Args:
@@ -546,9 +542,7 @@ class BatchedParking:
         """
         actions = self.check_actions(actions)
         if self._ended.any():
-            raise ValueError(
-                f"episodes {np.flatnonzero(self._ended).tolist()} have ended; call reset() before step()"
-            )
+            raise ValueError(f"episodes {np.flatnonzero(self._ended).tolist()} have ended; call reset() before step()")
         return self.step_unchecked(actions)
 
     def step_unchecked(
@@ -576,7 +570,10 @@ class BatchedParking:
             truncated &= ~terminated
         obs = self.task.observe(self.poses, m)
         infos: dict[str, np.ndarray] = {
-            "pose": moved, "distance": m.distance, "parked": m.parked, "collided": m.collided,
+            "pose": moved,
+            "distance": m.distance,
+            "parked": m.parked,
+            "collided": m.collided,
         }
         done = terminated | truncated
         if np.count_nonzero(done):  # a fast path of numpy, unlike any()

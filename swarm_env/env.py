@@ -270,8 +270,13 @@ class ParkingEnv(ParallelEnv):
     def _infos(self, poses: np.ndarray, info: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
         # One zip over ready lists: indexing the arrays per agent costs more than building the dicts.
         rows = zip(
-            self.possible_agents, poses, self._goals, info["distance"][0].tolist(), info["parked"][0].tolist(),
-            info["collided"][0].tolist(), strict=True,
+            self.possible_agents,
+            poses,
+            self._goals,
+            info["distance"][0].tolist(),
+            info["parked"][0].tolist(),
+            info["collided"][0].tolist(),
+            strict=True,
         )
         return {
             agent: {"pose": pose, "goal": goal, "distance": distance, "parked": parked, "collided": collided}

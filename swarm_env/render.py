@@ -29,8 +29,18 @@ from swarm_env.scenario import Scenario
 #: Per-robot colours for trails, goals and predictions (red and blue are taken by the
 #: robots and the obstacles).
 ROBOT_COLOURS = (
-    "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray",
-    "gold", "darkgreen", "navy", "teal",
+    "tab:green",
+    "tab:orange",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+    "tab:gray",
+    "gold",
+    "darkgreen",
+    "navy",
+    "teal",
 )
 ROBOT_FACE = "tab:red"
 OBSTACLE_FACE = "tab:blue"
@@ -127,9 +137,7 @@ def draw_scene(
     bodies = [Circle(tuple(p[:2]), radius) for p in poses]
     ax.add_collection(PatchCollection(bodies, facecolor=ROBOT_FACE, edgecolor="darkred", alpha=0.85, zorder=6))
     tips = poses[:, :2] + radius * np.stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])], axis=-1)
-    ax.add_collection(
-        LineCollection(np.stack([poses[:, :2], tips], axis=1), colors="black", linewidths=1.5, zorder=7)
-    )
+    ax.add_collection(LineCollection(np.stack([poses[:, :2], tips], axis=1), colors="black", linewidths=1.5, zorder=7))
 
     xmin, xmax, ymin, ymax = scenario.arena
     ax.set_xlim(xmin, xmax)
@@ -140,8 +148,12 @@ def draw_scene(
     ax.grid(True, lw=0.3, alpha=0.5)
     # Below the axes, so that it never hides a goal or a robot.
     ax.legend(
-        handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=min(len(handles), 4),
-        fontsize="small", frameon=False,
+        handles=handles,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.12),
+        ncol=min(len(handles), 4),
+        fontsize="small",
+        frameon=False,
     )
     if title:
         ax.set_title(title)

@@ -21,9 +21,6 @@ import numpy as np
 
 from swarm_env.dynamics import Disturbance, motion_table
 
-#: Controller sections a scenario may carry under ``[controllers.*]``.
-CONTROLLER_NAMES = ("nominal", "robust", "stochastic", "tube", "greedy", "ppo")
-
 _TOP_KEYS = {
     "name",
     "description",
@@ -308,7 +305,11 @@ def scenario_from_dict(raw: dict[str, Any], source: str = "<dict>") -> Scenario:
     except ValueError as err:
         raise ValueError(f"{source}: {err}") from None
 
-    controllers_raw = check.table(raw.get("controllers", {}), "controllers", CONTROLLER_NAMES, ())
+    # Any registered controller may have a table; its values are checked by the controller's
+    # settings dataclass when it is built.
+    from swarm_env.evaluation.registry import controller_names
+
+    controllers_raw = check.table(raw.get("controllers", {}), "controllers", tuple(controller_names()), ())
     controllers = {}
     for cname, settings in controllers_raw.items():
         if not isinstance(settings, dict):

@@ -21,8 +21,10 @@ def check_int(name: str, value: Any, low: int = 0) -> int:
 
 def check_number(name: str, value: Any, *, positive: bool = False, nonnegative: bool = True) -> float:
     """A finite real number (not a bool), ``>= 0`` by default, ``> 0`` when ``positive``."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not math.isfinite(
-        value
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float, np.integer, np.floating))
+        or not math.isfinite(value)
     ):
         raise ValueError(f"{name}: expected a finite number, got {value!r}")
     if positive and value <= 0:

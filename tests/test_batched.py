@@ -14,16 +14,23 @@ CASES = [
     ("thesis", {"disturbance": "multiplicative", "distribution": "gaussian", "max_steps": NOISE_BLOCK + 7}),
     ("thesis", {"disturbance": "additive", "distribution": "bounded", "heading": 0.3, "max_steps": 50}),
     # Random layouts with collisions ending episodes at different steps (desynchronised resets).
-    ("random:N=6,obstacles=3,seed=2,arena=1.5,spacing=0.02", {"disturbance": "additive", "distribution": "gaussian",
-                                                             "magnitude": 1.5, "max_steps": 90}),
+    (
+        "random:N=6,obstacles=3,seed=2,arena=1.5,spacing=0.02",
+        {"disturbance": "additive", "distribution": "gaussian", "magnitude": 1.5, "max_steps": 90},
+    ),
 ]
 
 
-@pytest.mark.parametrize(("scenario", "kwargs", "n_envs", "n_steps"), [c + (4, 300) for c in CASES] + [
-    # Past EPISODES_INNER the clearances are computed in another memory order, and numpy's
-    # loops run full SIMD widths: the bits must not change.
-    CASES[0] + (EPISODES_INNER + 21, 80), CASES[2] + (EPISODES_INNER + 3, 100)
-])
+@pytest.mark.parametrize(
+    ("scenario", "kwargs", "n_envs", "n_steps"),
+    [c + (4, 300) for c in CASES]
+    + [
+        # Past EPISODES_INNER the clearances are computed in another memory order, and numpy's
+        # loops run full SIMD widths: the bits must not change.
+        CASES[0] + (EPISODES_INNER + 21, 80),
+        CASES[2] + (EPISODES_INNER + 3, 100),
+    ],
+)
 def test_batched_is_bit_identical_to_parallel_env_across_auto_resets(
     scenario: str, kwargs: dict, n_envs: int, n_steps: int
 ) -> None:

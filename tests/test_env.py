@@ -157,13 +157,35 @@ def test_observation_layout_by_hand() -> None:
     r2 = 2 * 0.055
     ro = 0.15 + 0.055
     expected = [
-        0.0, 1.0, 2.9, -2.8, math.hypot(2.8, 2.9),  # heading, goal (dx, dy) = (2.8, 2.9), distance
-        1.2, 0.0, 1.2 - r2, 1.0,  # nearest robot: robot_2 at (0, +1.2)
-        3.0, -2.8, math.hypot(2.8, 3.0) - r2, 1.0,  # then robot_1 at (+2.8, +3.0)
-        0.0, 0.0, 0.0, 0.0,  # padding: only two other robots
-        0.9, -1.0, math.hypot(1.0, 0.9) - ro, 1.0,  # nearest obstacle (-0.6, -0.7): (+1.0, +0.9)
-        2.5, -1.9, math.hypot(1.9, 2.5) - ro, 1.0,  # then (0.3, 0.9): (+1.9, +2.5)
-        0.0, 0.0, 0.0, 0.0,
+        0.0,
+        1.0,
+        2.9,
+        -2.8,
+        math.hypot(2.8, 2.9),  # heading, goal (dx, dy) = (2.8, 2.9), distance
+        1.2,
+        0.0,
+        1.2 - r2,
+        1.0,  # nearest robot: robot_2 at (0, +1.2)
+        3.0,
+        -2.8,
+        math.hypot(2.8, 3.0) - r2,
+        1.0,  # then robot_1 at (+2.8, +3.0)
+        0.0,
+        0.0,
+        0.0,
+        0.0,  # padding: only two other robots
+        0.9,
+        -1.0,
+        math.hypot(1.0, 0.9) - ro,
+        1.0,  # nearest obstacle (-0.6, -0.7): (+1.0, +0.9)
+        2.5,
+        -1.9,
+        math.hypot(1.9, 2.5) - ro,
+        1.0,  # then (0.3, 0.9): (+1.9, +2.5)
+        0.0,
+        0.0,
+        0.0,
+        0.0,
     ]
     np.testing.assert_allclose(o, expected, atol=1e-6)
 

@@ -7,12 +7,12 @@ import sys
 import numpy as np
 import pytest
 
-from baselines.base import Controller, Plan
-from baselines.cli import main as swarm_eval
-from baselines.evaluate import constraint_violations, evaluate, run_episode
 from baselines.greedy import GreedyController
 from swarm_env import load_scenario
 from swarm_env.dynamics import step, wrap_angle
+from swarm_env.evaluation.cli import main as swarm_eval
+from swarm_env.evaluation.controller import Controller, Plan
+from swarm_env.evaluation.runner import constraint_violations, evaluate, run_episode
 from swarm_env.geometry import min_clearances
 from swarm_env.scenario import scenario_from_dict
 
@@ -139,8 +139,12 @@ def test_swarm_eval_writes_the_json_of_spec_section_6(tmp_path, capsys):
 def test_swarm_eval_reports_bad_input_clearly(capsys):
     assert swarm_eval(["--controller", "lqr"]) == 2
     assert "unknown controller 'lqr'" in capsys.readouterr().err
-    assert swarm_eval(["--controller", "greedy", "--horizon", "5"]) == 2
-    assert "greedy: unknown setting 'horizon'" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stop:
+        swarm_eval(["--controller", "greedy", "--horizon", "5"])
+    assert stop.value.code == 2
+    assert "'greedy' has no setting 'horizon' (it is a setting of nominal, robust, stochastic, tube)" in (
+        capsys.readouterr().err
+    )
     assert swarm_eval(["--controller", "greedy", "--scenario", "nowhere"]) == 2
     assert swarm_eval(["--controller", "greedy", "--magnitude", "-1", "--disturbance", "additive"]) == 2
     assert "disturbance.magnitude" in capsys.readouterr().err
@@ -154,7 +158,7 @@ def test_swarm_eval_console_script_runs_as_a_user_would(tmp_path):
         [
             sys.executable,
             "-m",
-            "baselines.cli",
+            "swarm_env.evaluation.cli",
             "--controller",
             "greedy",
             "--episodes",
@@ -181,13 +185,11 @@ def test_swarm_eval_console_script_runs_as_a_user_would(tmp_path):
 
 
 def test_controller_lists_expand_all_once_in_order():
-    from baselines.cli import _controller_names
-    from baselines.registry import CONTROLLERS
+    from swarm_env.evaluation.cli import _controller_names
 
-    assert _controller_names("all") == list(CONTROLLERS)
-    assert _controller_names("greedy,all,ppo:run/model.zip") == ["greedy"] + [
-        n for n in CONTROLLERS if n != "greedy"
-    ] + ["ppo:run/model.zip"]
+    ours = ["greedy", "nominal", "robust", "stochastic", "tube"]  # ppo takes an argument: not in 'all'
+    assert _controller_names("all") == ours
+    assert _controller_names("tube,all,ppo:run/model.zip") == ["tube"] + ours[:-1] + ["ppo:run/model.zip"]
     with pytest.raises(ValueError, match="controller"):
         _controller_names(",")
 

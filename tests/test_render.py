@@ -33,8 +33,14 @@ def test_draw_scene_full(ax) -> None:
     trails = np.stack([poses + [0.01 * k, 0.0, 0.0] for k in range(5)])
     predicted = np.repeat(poses[:, None, :], 4, axis=1)
     draw_scene(
-        ax, scenario, poses, trails=trails, references=scenario.starts[:, :2], tube_radius=0.4,
-        predicted=predicted, title="t",
+        ax,
+        scenario,
+        poses,
+        trails=trails,
+        references=scenario.starts[:, :2],
+        tube_radius=0.4,
+        predicted=predicted,
+        title="t",
     )
     assert ax.get_xlim() == pytest.approx(scenario.arena[:2])
     assert ax.get_ylim() == pytest.approx(scenario.arena[2:])

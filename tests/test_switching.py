@@ -17,7 +17,6 @@ import numpy as np
 import pytest
 from scipy.stats import norm
 
-from baselines.base import build_settings
 from baselines.guide import GeodesicGuide
 from baselines.switching import (
     NominalMPC,
@@ -26,6 +25,7 @@ from baselines.switching import (
     SwitchingSettings,
 )
 from swarm_env.dynamics import disturbed_step, draw_noise, step
+from swarm_env.evaluation.controller import build_settings
 from swarm_env.geometry import face_normals, min_clearances, polytope_margin
 from swarm_env.scenario import load_scenario, scenario_from_dict
 
@@ -33,8 +33,21 @@ THESIS = load_scenario("thesis")
 R_ROB = THESIS.robot.radius
 
 
-def brute_force(scenario, poses, kind, horizon, faces, blocking=1, bound=None, variance=None, sigma0=0.0,
-                epsilon=0.1, quantile="cantelli", guide=None, weight=0.0):
+def brute_force(
+    scenario,
+    poses,
+    kind,
+    horizon,
+    faces,
+    blocking=1,
+    bound=None,
+    variance=None,
+    sigma0=0.0,
+    epsilon=0.1,
+    quantile="cantelli",
+    guide=None,
+    weight=0.0,
+):
     """Minimum objective over all joint sequences (``inf`` if none is feasible) and its modes."""
     robot = scenario.robot
     n, m = len(poses), robot.n_motions
@@ -172,8 +185,18 @@ def test_plan_is_the_brute_force_optimum(seed):
         (RobustMPC(sc_rob, **settings), brute_force(sc_rob, starts, "robust", horizon, faces, blocking, bound=bound)),
         (
             StochasticMPC(sc_sto, epsilon=epsilon, quantile=quantile, initial_variance=sigma0, **settings),
-            brute_force(sc_sto, starts, "stochastic", horizon, faces, blocking, variance=variance, sigma0=sigma0,
-                        epsilon=epsilon, quantile=quantile),
+            brute_force(
+                sc_sto,
+                starts,
+                "stochastic",
+                horizon,
+                faces,
+                blocking,
+                variance=variance,
+                sigma0=sigma0,
+                epsilon=epsilon,
+                quantile=quantile,
+            ),
         ),
     ]
     for ctrl, (expected, _modes) in runs:
@@ -183,11 +206,11 @@ def test_plan_is_the_brute_force_optimum(seed):
             continue
         assert plan.status == "optimal", (ctrl.name, plan.info)
         assert plan.cost == pytest.approx(expected, abs=1e-9, rel=0), ctrl.name
-        assert plan.modes.shape == (n, horizon)
+        assert plan.motions.shape == (n, horizon)
         # The returned modes realise the returned cost and are feasible: re-evaluate them alone.
         kind = ctrl.name
         sc = {"nominal": sc_nom, "robust": sc_rob, "stochastic": sc_sto}[kind]
-        again, _ = _evaluate(sc, starts, kind, plan.modes, faces, bound, variance, sigma0, epsilon, quantile)
+        again, _ = _evaluate(sc, starts, kind, plan.motions, faces, bound, variance, sigma0, epsilon, quantile)
         assert again == pytest.approx(plan.cost, abs=1e-9, rel=0)
         # Pruning only skips pairs that cannot meet: the optimum is the same without it.
         unpruned = type(ctrl)(sc, prune=False, **settings, **_extra(ctrl))
@@ -346,7 +369,7 @@ def test_time_limit_returns_a_feasible_plan_and_says_so():
     poses = np.stack([x.ravel(), y.ravel(), np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0])], axis=1)
     plan = NominalMPC(sc, time_limit=1e-9).plan(poses)
     assert plan.status == "time_limit"
-    cost, _ = _evaluate(sc, poses, "nominal", plan.modes, 8, None, None, 0.0, 0.1, "cantelli")
+    cost, _ = _evaluate(sc, poses, "nominal", plan.motions, 8, None, None, 0.0, 0.1, "cantelli")
     assert math.isfinite(cost)
     assert cost == pytest.approx(plan.cost, abs=1e-9, rel=0)
 

@@ -1,6 +1,6 @@
 """Closed-loop outcomes of the switching MPCs at ``N_p = 8`` (issue 3, "How it is judged").
 
-Episodes run through the shared evaluator (:func:`baselines.evaluate.run_episode`: the
+Episodes run through the shared evaluator (:func:`swarm_env.evaluation.runner.run_episode`: the
 PettingZoo env, its seeded disturbance, collisions on the true geometry, violations of the
 polytopes of eq. (10) on the true positions). To keep the suite fast, the 20-seed runs are
 shortened where the outcome is decided early: robust episodes run 600 steps (the seed's robust
@@ -15,8 +15,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from baselines.evaluate import run_episode
 from baselines.switching import NominalMPC, RobustMPC, StochasticMPC, SwitchingMPC
+from swarm_env.evaluation.runner import run_episode
 from swarm_env.scenario import Scenario, load_scenario, random_scenario
 
 THESIS = load_scenario("thesis")

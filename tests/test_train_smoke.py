@@ -22,9 +22,34 @@ def _run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
 def trained(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("run")
     result = _run(
-        "-m", "train.ppo", "--algo", "ppo", "--scenario", "thesis", "--timesteps", "3000", "--out", str(out),
-        "--seed", "1", "--n-envs", "2", "--n-steps", "128", "--batch-size", "256", "--n-epochs", "2",
-        "--eval-every", "1500", "--eval-episodes", "1", "--eval-max-steps", "40", "--checkpoint-every", "1536",
+        "-m",
+        "train.ppo",
+        "--algo",
+        "ppo",
+        "--scenario",
+        "thesis",
+        "--timesteps",
+        "3000",
+        "--out",
+        str(out),
+        "--seed",
+        "1",
+        "--n-envs",
+        "2",
+        "--n-steps",
+        "128",
+        "--batch-size",
+        "256",
+        "--n-epochs",
+        "2",
+        "--eval-every",
+        "1500",
+        "--eval-episodes",
+        "1",
+        "--eval-max-steps",
+        "40",
+        "--checkpoint-every",
+        "1536",
         "--no-progress",
     )
     assert result.returncode == 0, result.stderr
@@ -56,8 +81,19 @@ def test_swarm_eval_runs_the_trained_policy(trained, tmp_path):
     out = tmp_path / "ppo.json"
     model = trained / "model.zip"
     result = _run(
-        "-m", "baselines.cli", "--controller", f"ppo:{model}", "--scenario", "thesis", "--episodes", "2",
-        "--max-steps", "50", "--json", str(out), "--no-progress",
+        "-m",
+        "swarm_env.evaluation.cli",
+        "--controller",
+        f"ppo:{model}",
+        "--scenario",
+        "thesis",
+        "--episodes",
+        "2",
+        "--max-steps",
+        "50",
+        "--json",
+        str(out),
+        "--no-progress",
     )
     assert result.returncode == 0, result.stderr
     payload = json.loads(out.read_text())
@@ -73,7 +109,7 @@ def test_controller_plans_one_motion_per_robot_from_the_env_observation(trained)
     controller = PPOController("thesis", model=trained / "model.zip")
     scenario = load_scenario("thesis")
     plan = controller.plan(scenario.starts)
-    assert plan.modes.shape == (3, 1) and set(plan.modes.ravel()) <= {0, 1}
+    assert plan.motions.shape == (3, 1) and set(plan.motions.ravel()) <= {0, 1}
     # The policy's input is the env's observation of the same poses.
     from swarm_env.parking_v0 import parallel_env
 
@@ -81,7 +117,7 @@ def test_controller_plans_one_motion_per_robot_from_the_env_observation(trained)
     obs, _ = env.reset(seed=0)
     np.testing.assert_array_equal(controller.observations(env.state()), np.stack([obs[a] for a in env.agents]))
     actions, _ = controller.model.predict(controller.observations(scenario.starts), deterministic=True)
-    np.testing.assert_array_equal(plan.modes[:, 0], actions)
+    np.testing.assert_array_equal(plan.motions[:, 0], actions)
 
 
 def test_controller_rejects_missing_files_and_mismatched_scenarios(trained, tmp_path):

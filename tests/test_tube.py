@@ -6,11 +6,11 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
-from baselines.base import SAFE_MOTION
-from baselines.evaluate import run_episode
 from baselines.reachable import reachable_set
 from baselines.tube import TubeMPC, TubeSettings
 from swarm_env.dynamics import disturbed_step, draw_noise
+from swarm_env.evaluation.controller import SAFE_MOTION
+from swarm_env.evaluation.runner import run_episode
 from swarm_env.scenario import load_scenario, random_scenario
 
 THESIS = load_scenario("thesis")
@@ -51,7 +51,7 @@ def test_problem_is_dpp_and_never_rebuilt(thesis_tube):
     assert problem._cache.param_prog is compiled
     assert controller.last_plan.status == "optimal"
     refs = controller.last_plan.info["references"]
-    assert refs.shape == (3, 21, 2) and controller.last_plan.modes.shape == (3, 1)
+    assert refs.shape == (3, 21, 2) and controller.last_plan.motions.shape == (3, 1)
 
 
 def test_rate_split_is_validated():

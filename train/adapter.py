@@ -323,4 +323,3 @@ class ParkingVecEnv(VecEnv):
             sim = self._sim_of(i)[1]
             seen.setdefault(id(sim), sim)
         return seen.values()
-

@@ -18,8 +18,8 @@ from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-from baselines.base import Controller, Plan, build_settings
 from swarm_env.batched import Task, TaskSettings
+from swarm_env.evaluation.controller import Controller, Plan, build_settings
 from swarm_env.scenario import Scenario
 from swarm_env.validation import check_bool
 
@@ -68,6 +68,7 @@ class PPOController(Controller):
 
     name = "ppo"
     settings_class = PPOSettings
+    argument = "model"
 
     def __init__(
         self, scenario: Scenario | str | Path, model: str | Path | PPO, deterministic: bool = True, **settings: Any

@@ -33,7 +33,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Check
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 from tqdm.auto import tqdm
 
-from baselines.evaluate import evaluate, summarize
+from swarm_env.evaluation.runner import evaluate, summarize
 from swarm_env.scenario import Scenario, load_scenario
 from train.adapter import ParkingVecEnv, RandomScenarios, held_out_scenarios
 from train.policy import GoalFeatures, PPOController
@@ -171,7 +171,7 @@ class EpisodeCharts(BaseCallback):
 
 
 class SharedEvaluation(BaseCallback):
-    """Every ``every`` robot-steps: the current policy through :func:`baselines.evaluate.evaluate`.
+    """Every ``every`` robot-steps: the current policy through :func:`swarm_env.evaluation.runner.evaluate`.
 
     Logs ``charts/eval_success_rate``, ``charts/eval_collision_rate``,
     ``charts/eval_parked_fraction`` (robots within tolerance at the end) and

@@ -1,6 +1,6 @@
 """The closed-loop runner and the metrics of SPEC section 6.
 
-One runner for every policy: a controller (any :class:`baselines.base.Controller`, the trained
+One runner for every policy: a controller (any :class:`swarm_env.evaluation.controller.Controller`, the trained
 PPO policy included) is stepped against the PettingZoo env, which owns the dynamics, the
 disturbances and the collision check. The runner only measures: clearances with
 :mod:`swarm_env.geometry`, solve times and fallbacks from the controller's stats.
@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
-from baselines.base import Controller, Plan
+from swarm_env.evaluation.controller import Controller, Plan
 from swarm_env.geometry import face_normals, min_clearances, polytope_margin
 from swarm_env.parking_v0 import parallel_env
 from swarm_env.scenario import Scenario
@@ -31,6 +31,7 @@ class Episode:
     trajectory: np.ndarray  # (T + 1, N, 3) poses
     references: np.ndarray | None = None  # (T, N, 2) tube references, when the controller has them
     last_plan: Plan | None = None
+    tube_radius: float | None = None  # R_M, when the controller's plans carry one
     extras: dict[str, Any] = field(default_factory=dict)
 
 
@@ -70,6 +71,39 @@ def constraint_violations(positions: np.ndarray, scenario: Scenario, faces: int)
     return violated
 
 
+class _Meter:
+    """Accumulates an episode's measurements step by step (clearances, collisions, references)."""
+
+    def __init__(self, scenario: Scenario, faces: int) -> None:
+        self.scenario = scenario
+        self.faces = faces
+        self.min_robot = self.min_obstacle = np.inf
+        self.collisions = self.violations = self.robot_steps = 0
+        self.references: list[np.ndarray] = []
+        self.max_reference_error = 0.0
+
+    def plan(self, plan: Plan | None, poses: np.ndarray) -> None:
+        """What the controller's plan carries for the record: its current references (``info``)."""
+        references = None if plan is None else plan.info.get("references")
+        if references is None:
+            return
+        current = np.array(np.asarray(references)[:, 0, :2], dtype=np.float64)  # (N, 2)
+        self.references.append(current)
+        error = float(np.max(np.linalg.norm(poses[:, :2] - current, axis=1)))
+        self.max_reference_error = max(self.max_reference_error, error)
+
+    def step(self, poses: np.ndarray) -> None:
+        sc = self.scenario
+        robot_clear, obstacle_clear = min_clearances(
+            poses[:, :2], sc.obstacle_centers, sc.obstacle_radii, sc.robot.radius
+        )
+        self.min_robot = min(self.min_robot, float(robot_clear.min()))
+        self.min_obstacle = min(self.min_obstacle, float(obstacle_clear.min()))
+        self.collisions += bool((robot_clear < 0).any() or (obstacle_clear < 0).any())
+        self.violations += int(constraint_violations(poses[:, :2], sc, self.faces).sum())
+        self.robot_steps += sc.n_robots
+
+
 def run_episode(
     controller: Controller,
     scenario: Scenario,
@@ -80,7 +114,9 @@ def run_episode(
     """Run ``controller`` in closed loop on ``scenario`` until all robots park or time runs out.
 
     Collisions do not end the episode (``collision="continue"``): they are counted, so that a
-    controller's clearances and parking can be reported over the whole run.
+    controller's clearances and parking can be reported over the whole run. What a controller
+    adds to the record comes through its :class:`Plan`'s ``info``: ``references``
+    (``(N, k, 2)``, the first the ones applied now) and ``tube_radius``.
 
     Args:
         controller: the policy; it is reset first.
@@ -89,71 +125,65 @@ def run_episode(
         max_steps: overrides ``scenario.max_steps`` when given.
         progress: an optional bar advanced once per step.
     """
-    env = parallel_env(scenario, collision="continue", max_steps=max_steps or scenario.max_steps)
+    env = parallel_env(scenario, collision="continue", max_steps=scenario.max_steps if max_steps is None else max_steps)
     env.reset(seed=seed)
     controller.reset()
-    faces = getattr(getattr(controller, "settings", None), "faces", 8)
-    r_rob = scenario.robot.radius
+    meter = _Meter(scenario, getattr(getattr(controller, "settings", None), "faces", 8))
     poses = env.state()
     trajectory = [poses]
-    references = []
-    min_robot = min_obstacle = np.inf
-    collisions = violations = robot_steps = 0
-    max_reference_error = 0.0
     parked = np.zeros(scenario.n_robots, dtype=bool)
     while env.agents:
         actions = controller.act(poses)
-        reference = getattr(controller, "references", None)
-        if reference is not None:
-            reference = np.array(reference, dtype=np.float64)
-            references.append(reference)
-            max_reference_error = max(
-                max_reference_error, float(np.max(np.linalg.norm(poses[:, :2] - reference, axis=1)))
-            )
+        meter.plan(controller.last_plan, poses)
         _, _, _, _, infos = env.step(actions)
         poses = env.state()
         trajectory.append(poses)
-        robot_clear, obstacle_clear = min_clearances(
-            poses[:, :2], scenario.obstacle_centers, scenario.obstacle_radii, r_rob
-        )
-        min_robot = min(min_robot, float(robot_clear.min()))
-        min_obstacle = min(min_obstacle, float(obstacle_clear.min()))
-        collisions += bool((robot_clear < 0).any() or (obstacle_clear < 0).any())
-        violations += int(constraint_violations(poses[:, :2], scenario, faces).sum())
-        robot_steps += scenario.n_robots
+        meter.step(poses)
         parked = np.array([infos[a]["parked"] for a in controller.agents])
         if progress is not None:
             progress.update(1)
-    steps = len(trajectory) - 1
-    final_distance = np.linalg.norm(poses[:, :2] - scenario.goals, axis=1)
-    all_parked = bool(parked.all())
+    return Episode(
+        record=_record(controller, seed, meter, poses, len(trajectory) - 1, bool(parked.all())),
+        trajectory=np.stack(trajectory),
+        references=np.stack(meter.references) if meter.references else None,
+        last_plan=controller.last_plan,
+        tube_radius=_tube_radius(controller.last_plan),
+    )
+
+
+def _tube_radius(plan: Plan | None) -> float | None:
+    radius = None if plan is None else plan.info.get("tube_radius")
+    return None if radius is None else float(radius)
+
+
+def _record(
+    controller: Controller, seed: int, meter: _Meter, poses: np.ndarray, steps: int, all_parked: bool
+) -> dict[str, Any]:
+    """The JSON record of one episode (SPEC section 6)."""
+    final_distance = np.linalg.norm(poses[:, :2] - meter.scenario.goals, axis=1)
     stats = controller.stats
     record: dict[str, Any] = {
         "seed": seed,
-        "success": all_parked and collisions == 0,
+        "success": all_parked and meter.collisions == 0,
         "steps": steps,
         "parked_step": steps if all_parked else None,
         "final_distance": [round(float(d), 4) for d in final_distance],
-        "collisions": collisions,
-        "min_robot_clearance": _round(min_robot),
-        "min_obstacle_clearance": _round(min_obstacle),
+        "collisions": meter.collisions,
+        "min_robot_clearance": _round(meter.min_robot),
+        "min_obstacle_clearance": _round(meter.min_obstacle),
         "fallbacks": stats.fallbacks,
         "solve_time_ms": {k: _round(v, 3) for k, v in stats.solve_time_summary().items()},
         "statuses": dict(stats.statuses),
-        "constraint_violation_rate": _round(violations / max(robot_steps, 1), 5),
+        "constraint_violation_rate": _round(meter.violations / max(meter.robot_steps, 1), 5),
     }
     if stats.errors:
         record["errors"] = sorted(set(stats.errors))[:5]
-    tube_radius = getattr(controller, "tube_radius", None)
+    tube_radius = _tube_radius(controller.last_plan)
     if tube_radius is not None:
         record["tube_radius"] = _round(tube_radius)
-        record["max_reference_error"] = _round(max_reference_error)
-    return Episode(
-        record=record,
-        trajectory=np.stack(trajectory),
-        references=np.stack(references) if references else None,
-        last_plan=controller.last_plan,
-    )
+    if meter.references:
+        record["max_reference_error"] = _round(meter.max_reference_error)
+    return record
 
 
 def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
@@ -206,7 +236,7 @@ def evaluate(
     """
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes: must be an integer >= 1, got {episodes!r}")
-    steps = max_steps or scenario.max_steps
+    steps = scenario.max_steps if max_steps is None else max_steps
     bar = tqdm(
         total=episodes * steps,
         desc=label or f"{controller.name} on {scenario.name}",

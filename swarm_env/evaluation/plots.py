@@ -8,15 +8,21 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+from matplotlib.animation import FuncAnimation, PillowWriter
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
+from swarm_env.evaluation.runner import Episode
+from swarm_env.render import draw_scene
+from swarm_env.scenario import Scenario
 
-from baselines.evaluate import Episode  # noqa: E402
-from swarm_env.render import draw_scene  # noqa: E402
-from swarm_env.scenario import Scenario  # noqa: E402
+
+def _figure(size: tuple[float, float], dpi: int) -> tuple[Figure, Axes]:
+    """A figure on its own Agg canvas: no pyplot state, no global backend switch."""
+    fig = Figure(figsize=size, dpi=dpi)
+    FigureCanvasAgg(fig)
+    return fig, fig.add_subplot()
 
 
 def _episode_title(title: str | None, episode: Episode) -> str:
@@ -26,7 +32,7 @@ def _episode_title(title: str | None, episode: Episode) -> str:
     return f"{title + ': ' if title else ''}{outcome}{extra}"
 
 
-def _fit_limits(ax: plt.Axes, scenario: Scenario, episode: Episode, margin: float = 0.1) -> None:
+def _fit_limits(ax: Axes, scenario: Scenario, episode: Episode, margin: float = 0.1) -> None:
     """Grow the arena's limits so that every trail stays in view (equal aspect is kept)."""
     xy = episode.trajectory[..., :2].reshape(-1, 2)
     xmin, xmax, ymin, ymax = scenario.arena
@@ -34,13 +40,11 @@ def _fit_limits(ax: plt.Axes, scenario: Scenario, episode: Episode, margin: floa
     ax.set_ylim(min(ymin, xy[:, 1].min() - margin), max(ymax, xy[:, 1].max() + margin))
 
 
-def plot_episode(
-    episode: Episode, scenario: Scenario, path: str | Path, title: str | None = None, tube_radius: float | None = None
-) -> Path:
+def plot_episode(episode: Episode, scenario: Scenario, path: str | Path, title: str | None = None) -> Path:
     """Draw the final state of ``episode``, its trails and its last plan, and save it (PNG/PDF/SVG)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(6.4, 6.4), dpi=120)
+    fig, ax = _figure((6.4, 6.4), 120)
     plan = episode.last_plan
     references = episode.references[-1] if episode.references is not None else None
     draw_scene(
@@ -49,14 +53,13 @@ def plot_episode(
         episode.trajectory[-1],
         trails=episode.trajectory,
         references=references,
-        tube_radius=tube_radius,
+        tube_radius=episode.tube_radius,
         predicted=plan.predicted if plan is not None else None,
         title=_episode_title(title, episode),
     )
     _fit_limits(ax, scenario, episode)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
     return path
 
 
@@ -65,14 +68,13 @@ def animate_episode(
     scenario: Scenario,
     path: str | Path,
     title: str | None = None,
-    tube_radius: float | None = None,
     frames: int = 120,
     fps: int = 20,
 ) -> Path:
     """Write an animated GIF of ``episode`` (``frames`` evenly spaced snapshots)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(5, 5), dpi=80)
+    fig, ax = _figure((5, 5), 80)
     n_steps = len(episode.trajectory)
     indices = sorted({round(i * (n_steps - 1) / max(frames - 1, 1)) for i in range(frames)})
 
@@ -88,11 +90,10 @@ def animate_episode(
             episode.trajectory[t],
             trails=episode.trajectory[: t + 1],
             references=references,
-            tube_radius=tube_radius,
+            tube_radius=episode.tube_radius,
             title=f"{title + ': ' if title else ''}step {t}",
         )
 
     animation = FuncAnimation(fig, frame, frames=len(indices))
     animation.save(path, writer=PillowWriter(fps=fps))
-    plt.close(fig)
     return path

@@ -31,7 +31,9 @@ class Plan:
     """Result of one control step.
 
     Attributes:
-        modes: ``(N, N_p)`` switching sequences (tube and greedy: ``(N, 1)`` first motions).
+        motions: ``(N, N_p)`` switching sequences, the motion index ``sigma_i(k)`` of each robot
+            and step (tube and greedy: ``(N, 1)`` first motions). SPEC section 5 calls this
+            ``modes``; :attr:`modes` reads the same array.
         cost: objective value of the plan (``nan`` when there is none).
         status: ``"optimal"``, ``"time_limit"`` (best found within the budget), ``"feasible"``,
             ``"infeasible"``, ``"error"`` or ``"fallback"``.
@@ -39,11 +41,16 @@ class Plan:
         info: controller-specific extras (the tube's references, ...).
     """
 
-    modes: np.ndarray
+    motions: np.ndarray
     cost: float
     status: str
     predicted: np.ndarray | None = None
     info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def modes(self) -> np.ndarray:
+        """The switching sequences under SPEC section 5's name (same array as :attr:`motions`)."""
+        return self.motions
 
     @classmethod
     def fallback(cls, n_robots: int, horizon: int = 1, status: str = "fallback", **info: Any) -> Plan:
@@ -103,6 +110,9 @@ class Controller(ABC):
     name: str = "controller"
     #: The frozen settings dataclass of the controller (what ``swarm-eval`` flags may set).
     settings_class: ClassVar[type]
+    #: Keyword that receives the text after ``NAME:`` in ``--controller NAME:VALUE`` (``None``:
+    #: the controller takes no argument). ``ppo`` sets ``"model"``: ``ppo:PATH``.
+    argument: ClassVar[str | None] = None
 
     def __init__(self, scenario: Scenario | str | Path) -> None:
         self.scenario = load_scenario(scenario)
@@ -137,6 +147,6 @@ class Controller(ABC):
         elapsed_ms = (time.perf_counter() - start) * 1e3
         self.stats.record(plan, elapsed_ms)
         if plan.status not in APPLIED_STATUSES:
-            plan = dataclasses.replace(plan, modes=np.full_like(plan.modes, SAFE_MOTION))
+            plan = dataclasses.replace(plan, motions=np.full_like(plan.motions, SAFE_MOTION))
         self.last_plan = plan
-        return {agent: int(plan.modes[i, 0]) for i, agent in enumerate(self.agents)}
+        return {agent: int(plan.motions[i, 0]) for i, agent in enumerate(self.agents)}

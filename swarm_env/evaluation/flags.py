@@ -1,0 +1,145 @@
+"""Command-line flags from settings dataclasses: one definition of each setting.
+
+A setting's name, type and default are the dataclass field's; its help text is the field's
+attribute docstring (the string literal under the field, as in Gymnasium and CleanRL). So a
+new setting shows up in ``--help`` without touching any parser. ``swarm-eval`` builds its
+controller flags from every registered controller's ``settings_class``; ``swarm-train`` its
+whole parser from its settings dataclass.
+
+Supported field types: ``bool`` (``--x/--no-x``), ``int``, ``float``, ``str``, ``Literal[...]``
+(choices), each optionally ``| None``, and ``float | tuple[float, ...]`` (one or more values).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import textwrap
+import types
+import typing
+from functools import cache
+from typing import Any, Literal
+
+_SCALARS = (bool, int, float, str)
+
+
+@cache
+def field_docs(cls: type) -> dict[str, str]:
+    """Attribute docstrings of a dataclass and its bases: field name -> first paragraph."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
+        except (OSError, TypeError):
+            continue
+        body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+        for node, after in zip(body, body[1:], strict=False):
+            if (
+                isinstance(node, ast.AnnAssign)
+                and isinstance(node.target, ast.Name)
+                and isinstance(after, ast.Expr)
+                and isinstance(after.value, ast.Constant)
+                and isinstance(after.value.value, str)
+            ):
+                text = inspect.cleandoc(after.value.value).split("\n\n")[0]
+                docs[node.target.id] = " ".join(text.replace("``", "").split())
+    return docs
+
+
+def _per_value_tuple(kind: type) -> Any:
+    """Parse one or more values: a single one stays a scalar, several become a tuple."""
+
+    def finish(values: list[Any]) -> Any:
+        return values[0] if len(values) == 1 else tuple(values)
+
+    return finish
+
+
+def argument_options(cls: type, name: str) -> dict[str, Any]:
+    """``argparse.add_argument`` keywords for field ``name`` of dataclass ``cls`` (no default, no help).
+
+    Raises:
+        TypeError: a field type the helper cannot express, naming the class, field and type.
+    """
+    hint = typing.get_type_hints(cls)[name]
+    args = [a for a in typing.get_args(hint) if a is not type(None)] if _is_union(hint) else [hint]
+    scalars = [a for a in args if a in _SCALARS]
+    tuples = [a for a in args if typing.get_origin(a) is tuple]
+    literals = [a for a in args if typing.get_origin(a) is Literal]
+    if literals and len(args) == 1:
+        choices = typing.get_args(literals[0])
+        return {"type": type(choices[0]), "choices": choices, "metavar": "{" + ",".join(map(str, choices)) + "}"}
+    if args == [bool]:
+        return {"action": argparse.BooleanOptionalAction}
+    if len(scalars) == 1 and not tuples and len(args) == 1:
+        return {"type": scalars[0]}
+    if len(scalars) == 1 and len(tuples) == 1 and len(args) == 2:
+        return {"type": scalars[0], "nargs": "+", "finish": _per_value_tuple(scalars[0])}
+    raise TypeError(f"{cls.__name__}.{name}: no command-line form for type {hint!r}")
+
+
+def _is_union(hint: Any) -> bool:
+    return typing.get_origin(hint) in (typing.Union, types.UnionType)
+
+
+def flag_name(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def finish_value(cls: type, name: str, value: Any) -> Any:
+    """Turn what argparse parsed into the field's value (``nargs="+"`` lists into scalar or tuple)."""
+    finish = argument_options(cls, name).get("finish")
+    return finish(value) if finish is not None and isinstance(value, list) else value
+
+
+def field_default(cls: type, name: str) -> Any:
+    """The default of field ``name`` (``dataclasses.MISSING`` when it has none)."""
+    f = next(f for f in dataclasses.fields(cls) if f.name == name)
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return f.default
+
+
+def describe_default(value: Any) -> str:
+    if value is dataclasses.MISSING:
+        return "required"
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    return "none" if value is None else str(value)
+
+
+def add_dataclass_arguments(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup, cls: type, defaults: bool = True
+) -> list[str]:
+    """Add one flag per field of dataclass ``cls``; returns the field names.
+
+    Args:
+        parser: where to add the flags.
+        cls: the settings dataclass.
+        defaults: ``True``: the field defaults are the flags' defaults (a field without one is a
+            required flag); ``False``: every flag defaults to ``None`` ("not given").
+    """
+    docs = field_docs(cls)
+    names = []
+    for f in dataclasses.fields(cls):
+        options = argument_options(cls, f.name)
+        options.pop("finish", None)
+        default = field_default(cls, f.name)
+        if default is dataclasses.MISSING and defaults:
+            options["required"] = True
+        options["default"] = default if defaults and default is not dataclasses.MISSING else None
+        text = docs.get(f.name, "")
+        options["help"] = f"{text} (default: {describe_default(default)})".strip()
+        parser.add_argument(flag_name(f.name), dest=f.name, **options)
+        names.append(f.name)
+    return names
+
+
+def dataclass_from_args(cls: type, namespace: argparse.Namespace) -> Any:
+    """Build ``cls`` from the parsed flags that :func:`add_dataclass_arguments` added."""
+    values = {f.name: finish_value(cls, f.name, getattr(namespace, f.name)) for f in dataclasses.fields(cls)}
+    return cls(**values)
