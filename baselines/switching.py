@@ -20,8 +20,9 @@ How the exact joint optimum is found (the integer program is solved, not approxi
    reach (a bound from the reachable disc, the ``n``-gon's inradius and the largest margin)
    are skipped: the pruning never changes the optimum.
 3. **Coupling.** Two robots are coupled when their horizon-reachable discs, grown by the
-   polytope and the largest pair margin, can meet; connected components (union-find) are
-   solved independently, a lone robot by one ``argmin``.
+   polytope and the largest pair margin, can meet; connected components are
+   solved independently (:func:`scipy.sparse.csgraph.connected_components`), a lone robot
+   by one ``argmin``.
 4. **Coupled groups**: depth-first branch-and-bound over each robot's feasible sequences
    sorted by cost, with forward checking: choosing a sequence for one robot filters the
    candidate lists of its coupled neighbours in one vectorised pair check, and the bound is
@@ -52,6 +53,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
 
 from baselines.guide import GeodesicGuide
 from baselines.strategies import (
@@ -183,26 +186,16 @@ def _per_motion(name: str, value: float | tuple[float, ...] | None, scenario: Sc
     return value * (np.abs(speeds) / top) ** power if top > 0 else np.zeros(len(speeds))
 
 
-class _UnionFind:
-    """Connected components of the coupling graph."""
+def _components(n: int, edges: np.ndarray) -> list[list[int]]:
+    """Connected components of the coupling graph on ``n`` robots, ``edges`` ``(E, 2)``.
 
-    def __init__(self, n: int) -> None:
-        self.parent = list(range(n))
-
-    def find(self, a: int) -> int:
-        while self.parent[a] != a:
-            self.parent[a] = self.parent[self.parent[a]]
-            a = self.parent[a]
-        return a
-
-    def union(self, a: int, b: int) -> None:
-        self.parent[self.find(a)] = self.find(b)
-
-    def groups(self) -> list[list[int]]:
-        out: dict[int, list[int]] = {}
-        for a in range(len(self.parent)):
-            out.setdefault(self.find(a), []).append(a)
-        return list(out.values())
+    Groups come in the order of their smallest member, members in increasing order, so the
+    groups are solved (and the time budget spent) in a fixed order.
+    """
+    graph = csr_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    _, first = np.unique(labels, return_index=True)
+    return [np.flatnonzero(labels == labels[k]).tolist() for k in np.sort(first)]
 
 
 class _TimeLimit(Exception):
@@ -355,7 +348,7 @@ class SwitchingMPC(Controller):
         """Exact joint optimum of the switching integer program at ``poses`` (``(N, 3)``).
 
         Returns:
-            :class:`Plan` with ``modes`` ``(N, N_p)``, ``cost`` (the objective), ``status``
+            :class:`Plan` with ``motions`` ``(N, N_p)``, ``cost`` (the objective), ``status``
             (``"optimal"``, ``"time_limit"`` or ``"infeasible"``) and ``predicted``
             ``(N, N_p + 1, 3)``; ``info`` holds the sizes of the groups solved jointly, the
             branch-and-bound node count and the rounds of constraint generation.
@@ -370,11 +363,39 @@ class SwitchingMPC(Controller):
         if len(lonely):
             return self._infeasible(n, f"robot {int(lonely[0])}: no obstacle-feasible sequence")
         pairs = np.array(self.coupled_pairs(positions, feasible), dtype=np.int64).reshape(-1, 2)
-        # Lazy constraint generation: solve with the pair constraints found violated so far,
-        # add the violated ones, repeat. A relaxation's optimum that keeps every constraint is
-        # the optimum, and the components of the violated pairs stay far smaller than the
-        # groups of robots that merely could meet.
         choice = np.argmin(np.where(feasible, costs, np.inf), axis=1)
+        outcome = self._generate_constraints(pairs, choice, positions, costs, feasible, deadline)
+        if isinstance(outcome, Plan):
+            return outcome
+        status, info = outcome
+        robots = np.arange(n)
+        predicted = np.empty((n, self.settings.horizon + 1, 3))
+        predicted[:, 0] = poses
+        predicted[:, 1:, :2] = positions[robots, choice]
+        predicted[:, 1:, 2] = poses[:, 2, None] + self._turned[choice]
+        cost = float(costs[robots, choice].sum())
+        return Plan(self.sequences[choice], cost, status, predicted, info=info)
+
+    def _generate_constraints(
+        self,
+        pairs: np.ndarray,
+        choice: np.ndarray,
+        positions: np.ndarray,
+        costs: np.ndarray,
+        feasible: np.ndarray,
+        deadline: float,
+    ) -> Plan | tuple[str, dict[str, Any]]:
+        """Lazy constraint generation over the coupled ``pairs``, updating ``choice`` in place.
+
+        Solve with the pair constraints found violated so far, add the violated ones, repeat. A
+        relaxation's optimum that keeps every constraint is the optimum, and the components of
+        the violated pairs stay far smaller than the groups of robots that merely could meet.
+
+        Returns:
+            ``(status, info)`` once every pair constraint holds, or the fallback :class:`Plan`
+            when a group has no joint feasible plan (or none within the time limit).
+        """
+        n = len(choice)
         active = np.zeros(len(pairs), dtype=bool)
         status, nodes, sizes, rounds = "optimal", 0, [], 0
         while True:
@@ -383,137 +404,156 @@ class SwitchingMPC(Controller):
                 positions[pairs[:, 0], ca], self.uncertainty[ca], positions[pairs[:, 1], cb], self.uncertainty[cb]
             )
             if ok.all():
-                break
+                return status, {"groups": sizes, "nodes": nodes, "rounds": rounds}
             rounds += 1
             touched = set(pairs[~ok].ravel().tolist())
             active |= ~ok
-            components = _UnionFind(n)
-            for i, j in pairs[active].tolist():
-                components.union(i, j)
-            for group in components.groups():
+            for group in _components(n, pairs[active]):
                 if len(group) == 1 or not touched.intersection(group):
                     continue
                 members = set(group)
                 edges = [(i, j) for i, j in pairs[active].tolist() if i in members]
-                picked, group_nodes, timed_out = self._solve_group(group, edges, positions, costs, feasible, deadline)
-                nodes += group_nodes
+                search = _GroupSearch(self, group, edges, positions, costs, feasible)
+                picked, timed_out = search.run(deadline)
+                nodes += search.nodes
                 sizes.append(len(group))
                 if picked is None:
                     reason = "time limit before any feasible plan" if timed_out else "no joint feasible plan"
-                    status = "timeout" if timed_out else "infeasible"
-                    return self._infeasible(n, f"robots {sorted(group)}: {reason}", status=status)
+                    return self._infeasible(
+                        n, f"robots {sorted(group)}: {reason}", status="timeout" if timed_out else "infeasible"
+                    )
                 if timed_out:
                     status = "time_limit"
                 choice[group] = picked
-        modes = self.sequences[choice]
-        robots = np.arange(n)
-        predicted = np.empty((n, self.settings.horizon + 1, 3))
-        predicted[:, 0] = poses
-        predicted[:, 1:, :2] = positions[robots, choice]
-        predicted[:, 1:, 2] = poses[:, 2, None] + self._turned[choice]
-        cost = float(costs[robots, choice].sum())
-        return Plan(modes, cost, status, predicted, info={"groups": sizes, "nodes": nodes, "rounds": rounds})
 
     def _infeasible(self, n: int, reason: str, status: str = "infeasible") -> Plan:
         return Plan.fallback(n, self.settings.horizon, status=status, reason=reason)
 
-    def _solve_group(
+
+class _GroupSearch:
+    """Depth-first branch-and-bound with forward checking over one coupled group.
+
+    A domain is a boolean mask over a robot's feasible sequences sorted by cost, so its
+    cheapest survivor is the first ``True``. The pair check of one candidate against all of a
+    neighbour's candidates is computed once per step and reused by every node.
+
+    Args:
+        engine: the controller (pair check and uncertainty table).
+        group: the robots of the group.
+        edges: their coupled pairs ``(i, j)``.
+        positions, costs, feasible: the engine's ``(N, S, N_p, 2)``, ``(N, S)``, ``(N, S)`` tables.
+
+    Attributes:
+        nodes: nodes expanded so far.
+        best_cost: objective of the incumbent (``inf`` while there is none).
+        best: the incumbent, robot -> position in its sorted candidate list.
+    """
+
+    def __init__(
         self,
+        engine: SwitchingMPC,
         group: Sequence[int],
         edges: Sequence[tuple[int, int]],
         positions: np.ndarray,
         costs: np.ndarray,
         feasible: np.ndarray,
-        deadline: float,
-    ) -> tuple[np.ndarray | None, int, bool]:
-        """Depth-first branch-and-bound with forward checking over one coupled group.
-
-        A domain is a boolean mask over a robot's feasible sequences sorted by cost, so its
-        cheapest survivor is the first ``True``. The pair check of one candidate against all of
-        a neighbour's candidates is computed once per step and reused by every node.
-
-        Returns:
-            ``(sequence index per member or None, nodes expanded, whether the budget ran out)``.
-        """
+    ) -> None:
+        self.engine, self.group, self.edges = engine, list(group), list(edges)
         neighbours: dict[int, set[int]] = {r: set() for r in group}
         for a, b in edges:
             neighbours[a].add(b)
             neighbours[b].add(a)
         # Most constrained first: its pair checks prune the largest candidate lists early.
-        order = sorted(group, key=lambda r: (-len(neighbours[r]), r))
-        later = [[q for q in order[k + 1 :] if q in neighbours[r]] for k, r in enumerate(order)]
-        cand, sorted_cost, sorted_pos, sorted_unc = {}, {}, {}, {}
+        self.order = sorted(group, key=lambda r: (-len(neighbours[r]), r))
+        self.later = [[q for q in self.order[k + 1 :] if q in neighbours[r]] for k, r in enumerate(self.order)]
+        self.cand, self.sorted_cost, self.sorted_pos, self.sorted_unc = {}, {}, {}, {}
         for r in group:
             idx = np.flatnonzero(feasible[r])
             idx = idx[np.argsort(costs[r, idx], kind="stable")]
-            cand[r], sorted_cost[r] = idx, costs[r, idx]
-            sorted_pos[r], sorted_unc[r] = positions[r, idx], self.uncertainty[idx]
-        rows: dict[tuple[int, int, int], np.ndarray] = {}
+            self.cand[r], self.sorted_cost[r] = idx, costs[r, idx]
+            self.sorted_pos[r], self.sorted_unc[r] = positions[r, idx], engine.uncertainty[idx]
+        self._rows: dict[tuple[int, int, int], np.ndarray] = {}
+        self.best_cost = math.inf
+        self.best: dict[int, int] = {}
+        self.nodes = 0
+        self._deadline = math.inf
 
-        def row(r: int, pos: int, q: int) -> np.ndarray:
-            """Which candidates of ``q`` are pair-feasible with candidate ``pos`` of ``r``."""
-            key = (r, pos, q)
-            hit = rows.get(key)
-            if hit is None:
-                hit = self.pair_feasible(sorted_pos[q], sorted_unc[q], sorted_pos[r][pos], sorted_unc[r][pos])
-                rows[key] = hit
-            return hit
+    def row(self, r: int, pos: int, q: int) -> np.ndarray:
+        """Which candidates of ``q`` are pair-feasible with candidate ``pos`` of ``r``."""
+        key = (r, pos, q)
+        hit = self._rows.get(key)
+        if hit is None:
+            hit = self.engine.pair_feasible(
+                self.sorted_pos[q], self.sorted_unc[q], self.sorted_pos[r][pos], self.sorted_unc[r][pos]
+            )
+            self._rows[key] = hit
+        return hit
 
-        best_cost = math.inf
-        best: dict[int, int] = {}
-        nodes = 0
+    def run(self, deadline: float) -> tuple[np.ndarray | None, bool]:
+        """Search until done or ``deadline`` (``time.perf_counter`` seconds).
+
+        Returns:
+            ``(sequence index per member of the group or None, whether the budget ran out)``.
+        """
+        self._deadline = deadline
+        cand = self.cand
         # The all-spin plan (sequence 0) is the first incumbent, so a time limit still has a plan.
-        spin = {r: int(np.flatnonzero(cand[r] == 0)[0]) for r in group if cand[r].size and np.any(cand[r] == 0)}
-        if len(spin) == len(group) and all(row(a, spin[a], b)[spin[b]] for a, b in edges):
-            best_cost = float(sum(sorted_cost[r][spin[r]] for r in group))
-            best = dict(spin)
-
-        def search(
-            level: int, domains: dict[int, np.ndarray], first: dict[int, int], partial: float, chosen: dict[int, int]
-        ) -> None:
-            nonlocal best_cost, best, nodes
-            r = order[level]
-            rest = order[level + 1 :]
-            rest_bound = sum(float(sorted_cost[q][first[q]]) for q in rest)
-            c_r = sorted_cost[r]
-            for pos in np.flatnonzero(domains[r]).tolist():
-                here = partial + float(c_r[pos])
-                if here + rest_bound >= best_cost:
-                    return  # candidates come in increasing cost: the rest of the level is no better
-                nodes += 1
-                if time.perf_counter() > deadline:
-                    raise _TimeLimit
-                new_domains, new_first = domains, first
-                if later[level]:
-                    new_domains, new_first = dict(domains), dict(first)
-                    wiped = False
-                    for q in later[level]:
-                        dq = domains[q] & row(r, pos, q)
-                        k = int(dq.argmax())
-                        if not dq[k]:
-                            wiped = True  # a neighbour lost every candidate
-                            break
-                        new_domains[q], new_first[q] = dq, k
-                    if wiped:
-                        continue
-                bound = here + sum(float(sorted_cost[q][new_first[q]]) for q in rest)
-                if bound >= best_cost:
-                    continue
-                chosen[r] = pos
-                if not rest:
-                    best_cost, best = here, dict(chosen)
-                    return
-                search(level + 1, new_domains, new_first, here, chosen)
-
+        spin = {r: int(np.flatnonzero(cand[r] == 0)[0]) for r in self.group if cand[r].size and np.any(cand[r] == 0)}
+        if len(spin) == len(self.group) and all(self.row(a, spin[a], b)[spin[b]] for a, b in self.edges):
+            self.best_cost = float(sum(self.sorted_cost[r][spin[r]] for r in self.group))
+            self.best = dict(spin)
         timed_out = False
-        domains = {r: np.ones(len(cand[r]), dtype=bool) for r in group}
+        domains = {r: np.ones(len(cand[r]), dtype=bool) for r in self.group}
         try:
-            search(0, domains, {r: 0 for r in group}, 0.0, {})
+            self._search(0, domains, {r: 0 for r in self.group}, 0.0, {})
         except _TimeLimit:
             timed_out = True
-        if not best:
-            return None, nodes, timed_out
-        return np.array([cand[r][best[r]] for r in group], dtype=np.int64), nodes, timed_out
+        if not self.best:
+            return None, timed_out
+        return np.array([cand[r][self.best[r]] for r in self.group], dtype=np.int64), timed_out
+
+    def _search(
+        self, level: int, domains: dict[int, np.ndarray], first: dict[int, int], partial: float, chosen: dict[int, int]
+    ) -> None:
+        """Expand the candidates of robot ``order[level]`` in increasing cost."""
+        r = self.order[level]
+        rest = self.order[level + 1 :]
+        rest_bound = sum(float(self.sorted_cost[q][first[q]]) for q in rest)
+        c_r = self.sorted_cost[r]
+        for pos in np.flatnonzero(domains[r]).tolist():
+            here = partial + float(c_r[pos])
+            if here + rest_bound >= self.best_cost:
+                return  # candidates come in increasing cost: the rest of the level is no better
+            self.nodes += 1
+            if time.perf_counter() > self._deadline:
+                raise _TimeLimit
+            checked = self._forward_check(level, r, pos, domains, first)
+            if checked is None:
+                continue  # a neighbour lost every candidate
+            new_domains, new_first = checked
+            bound = here + sum(float(self.sorted_cost[q][new_first[q]]) for q in rest)
+            if bound >= self.best_cost:
+                continue
+            chosen[r] = pos
+            if not rest:
+                self.best_cost, self.best = here, dict(chosen)
+                return
+            self._search(level + 1, new_domains, new_first, here, chosen)
+
+    def _forward_check(
+        self, level: int, r: int, pos: int, domains: dict[int, np.ndarray], first: dict[int, int]
+    ) -> tuple[dict[int, np.ndarray], dict[int, int]] | None:
+        """Domains and cheapest survivors of the later neighbours once ``r`` takes ``pos``; ``None`` on a wipe-out."""
+        if not self.later[level]:
+            return domains, first
+        new_domains, new_first = dict(domains), dict(first)
+        for q in self.later[level]:
+            dq = domains[q] & self.row(r, pos, q)
+            k = int(dq.argmax())
+            if not dq[k]:
+                return None
+            new_domains[q], new_first[q] = dq, k
+        return new_domains, new_first
 
 
 class NominalMPC(SwitchingMPC):
