@@ -14,7 +14,7 @@ from swarm_env.evaluation.cli import main as swarm_eval
 from swarm_env.evaluation.controller import Controller, Plan
 from swarm_env.evaluation.runner import constraint_violations, evaluate, run_episode
 from swarm_env.geometry import min_clearances
-from swarm_env.scenario import scenario_from_dict
+from conftest import build_scenario
 
 REQUIRED_EPISODE_KEYS = {
     "seed",
@@ -39,16 +39,7 @@ REQUIRED_SUMMARY_KEYS = {
 
 
 def _lone_robot(goal=(0.4, 0.3), obstacles=()):
-    raw = load_scenario("thesis").to_dict()
-    raw.update(
-        name="lone",
-        robots=[{"start": [0.0, 0.0, 0.0], "goal": list(goal)}],
-        obstacles=[{"center": list(c), "radius": r} for c, r in obstacles],
-        max_steps=400,
-        controllers={},
-    )
-    del raw["arena"]
-    return scenario_from_dict(raw, "lone")
+    return build_scenario([(0.0, 0.0, 0.0)], [goal], obstacles, name="lone", max_steps=400)
 
 
 def test_greedy_parks_a_lone_robot_and_the_record_matches_the_trajectory():
@@ -73,8 +64,9 @@ def test_greedy_parks_a_lone_robot_and_the_record_matches_the_trajectory():
 
 
 def test_clearances_and_collisions_are_measured_on_the_true_geometry():
-    # an obstacle right on the greedy path: the collision-unaware law drives through it
-    scenario = _lone_robot(goal=(0.8, 0.0), obstacles=[((0.4, -0.05), 0.1)])
+    # an obstacle centred on the greedy path (its pose at step 30 without the obstacle): the
+    # collision-unaware law takes the same path and drives through it
+    scenario = _lone_robot(goal=(0.8, 0.0), obstacles=[((0.338, 0.195), 0.05)])
     result, runs = evaluate(GreedyController(scenario), scenario, show_progress=False)
     record = result["episodes"][0]
     traj = runs[0].trajectory
@@ -82,8 +74,9 @@ def test_clearances_and_collisions_are_measured_on_the_true_geometry():
     assert record["min_obstacle_clearance"] == pytest.approx(obstacle.min(), abs=1e-4)
     assert record["collisions"] == int((obstacle < 0).any(axis=1).sum())
     assert record["min_robot_clearance"] is None  # one robot: no pair
-    if record["collisions"]:
-        assert not record["success"]
+    # the law does drive through the obstacle: collision steps are counted and the episode fails
+    assert record["collisions"] > 0 and record["min_obstacle_clearance"] < 0
+    assert not record["success"]
 
 
 class _Exploding(Controller):

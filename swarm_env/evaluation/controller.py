@@ -99,7 +99,8 @@ def build_settings(cls: type, controller: str, scenario: Scenario, overrides: di
     merged.update({k: v for k, v in overrides.items() if v is not None})
     for key in merged:
         if key not in names:
-            raise ValueError(f"{controller}: unknown setting {key!r}; expected one of {sorted(names)}")
+            expected = f"expected one of {sorted(names)}" if names else f"{controller} has no settings"
+            raise ValueError(f"{controller}: unknown setting {key!r}; {expected}")
     return cls(**merged)
 
 
