@@ -172,43 +172,50 @@ def _report(rows: list[tuple[Experiment, Scenario, dict[str, Any], float]], tota
             f"| {_fmt(s['min_obstacle_clearance'])} | {s['fallbacks']} "
             f"| {_fmt(s['solve_time_ms_median'])} / {_fmt(s['solve_time_ms_p95'])} | {exp.seed_outcome} | {agreement} |"
         )
-        if exp.controller == "stochastic":
-            notes.append(
-                f"- Stochastic MPC: empirical per-robot-step polytope-constraint violation rate "
-                f"{s['constraint_violation_rate']:.4f} against the design bound epsilon = "
-                f"{result['settings'].get('epsilon', 0.1)}."
-            )
-        if exp.controller == "tube" and "tube_radius" in e0:
-            notes.append(
-                f"- Tube MPC: R_M = {e0['tube_radius']} m; largest robot-to-reference distance seen "
-                f"{e0['max_reference_error']} m (must stay <= R_M)."
-            )
-        if s["success_rate"] < 1:
-            far = [
-                f"robot {i} ends {d:.2f} m from its goal"
-                for i, d in enumerate(e0["final_distance"])
-                if d > scenario.goal_tolerance
-            ]
-            notes.append(
-                f"- Fig. {exp.figure} ({exp.controller}), seed 0: "
-                + ("; ".join(far) if far else "all robots parked")
-                + f"; success in {s['success_rate']:.0%} of {s['episodes']} seeds."
-            )
-        if exp.our_changes:
-            notes.append(
-                f"- Fig. {exp.figure} ({exp.controller}) differs from the seed's formulation: {exp.our_changes}"
-            )
-        if agreement != "agrees":
-            notes.append(
-                f"- Fig. {exp.figure} ({exp.controller}) differs from the seed: the seed says "
-                f'"{exp.seed_outcome}"; we measured success {s["success_rate"]:.0%}, collisions in '
-                f"{s['collision_rate']:.0%} of the seeds, median final distance "
-                f"{_fmt(_median_worst_distance(result['episodes']))} m. "
-                "Reported as measured, not tuned away."
-            )
+        notes += _notes(exp, scenario, result, agreement)
     lines += ["", "Notes:", "", *notes, ""]
     lines.append("Settings of each run are in its JSON (`settings`); figures show seed 0 and the last plan's horizon.")
     return "\n".join(lines) + "\n"
+
+
+def _notes(exp: Experiment, scenario: Scenario, result: dict[str, Any], agreement: str) -> list[str]:
+    """The report's notes on one experiment: design bounds, failures and where we differ from the seed."""
+    s = result["summary"]
+    e0 = result["episodes"][0]
+    notes = []
+    if exp.controller == "stochastic":
+        notes.append(
+            f"- Stochastic MPC: empirical per-robot-step polytope-constraint violation rate "
+            f"{s['constraint_violation_rate']:.4f} against the design bound epsilon = "
+            f"{result['settings'].get('epsilon', 0.1)}."
+        )
+    if exp.controller == "tube" and "tube_radius" in e0:
+        notes.append(
+            f"- Tube MPC: R_M = {e0['tube_radius']} m; largest robot-to-reference distance seen "
+            f"{e0['max_reference_error']} m (must stay <= R_M)."
+        )
+    if s["success_rate"] < 1:
+        far = [
+            f"robot {i} ends {d:.2f} m from its goal"
+            for i, d in enumerate(e0["final_distance"])
+            if d > scenario.goal_tolerance
+        ]
+        notes.append(
+            f"- Fig. {exp.figure} ({exp.controller}), seed 0: "
+            + ("; ".join(far) if far else "all robots parked")
+            + f"; success in {s['success_rate']:.0%} of {s['episodes']} seeds."
+        )
+    if exp.our_changes:
+        notes.append(f"- Fig. {exp.figure} ({exp.controller}) differs from the seed's formulation: {exp.our_changes}")
+    if agreement != "agrees":
+        notes.append(
+            f"- Fig. {exp.figure} ({exp.controller}) differs from the seed: the seed says "
+            f'"{exp.seed_outcome}"; we measured success {s["success_rate"]:.0%}, collisions in '
+            f"{s['collision_rate']:.0%} of the seeds, median final distance "
+            f"{_fmt(_median_worst_distance(result['episodes']))} m. "
+            "Reported as measured, not tuned away."
+        )
+    return notes
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -91,54 +91,76 @@ def draw_scene(
     poses = _points(poses, "poses", n)
     if poses.ndim != 2 or poses.shape[-1] < 3:
         raise ValueError(f"poses: expected shape ({n}, 3), got {poses.shape}")
-    radius = scenario.robot.radius
     colours = [robot_colour(i) for i in range(n)]
     handles = [
         Line2D([], [], ls="", marker="o", mfc=ROBOT_FACE, mec="darkred", ms=9, label="robot"),
         Line2D([], [], ls="", marker="o", mfc=OBSTACLE_FACE, mec="navy", ms=11, label="obstacle"),
         Line2D([], [], ls="", marker="s", mfc=colours[0], mec="black", ms=7, label="goal"),
     ]
-
     if scenario.n_obstacles:
         discs = [Circle(tuple(c), r) for c, r in zip(scenario.obstacle_centers, scenario.obstacle_radii, strict=True)]
         ax.add_collection(PatchCollection(discs, facecolor=OBSTACLE_FACE, edgecolor="navy", alpha=0.8, zorder=1))
-
+    # Layers in z-order: trails, tubes, the predicted horizon, then goals and robots on top.
     if trails is not None and len(trails):
-        paths = _points(trails, "trails", n)
-        if paths.ndim != 3:
-            raise ValueError(f"trails: expected shape (T, {n}, 2 or 3), got {paths.shape}")
-        lines = [paths[:, i, :2] for i in range(n)]
-        ax.add_collection(LineCollection(lines, colors=colours, linewidths=1.2, zorder=2))
-        handles.append(Line2D([], [], color=colours[0], lw=1.2, label="trail"))
-
+        handles.append(_draw_trails(ax, trails, colours))
     if references is not None:
-        centres = _points(references, "references", n)
-        refs = centres.reshape(-1, centres.shape[-1])
-        ax.plot(refs[:, 0], refs[:, 1], ls="", marker="+", color="black", ms=6, zorder=4)
-        if tube_radius is not None:
-            if not np.isfinite(tube_radius) or tube_radius <= 0:
-                raise ValueError(f"tube_radius: expected a positive number, got {tube_radius!r}")
-            tubes = [Circle(tuple(p[:2]), tube_radius) for p in refs]
-            ax.add_collection(PatchCollection(tubes, facecolor="none", edgecolor="black", linewidths=0.8, zorder=3))
-            handles.append(Line2D([], [], ls="", marker="o", mfc="none", mec="black", ms=11, label="tube $R_M$"))
-        else:
-            handles.append(Line2D([], [], ls="", marker="+", color="black", label="reference"))
-
+        handles.append(_draw_references(ax, references, tube_radius, n))
     if predicted is not None:
-        horizon = np.asarray(predicted, dtype=np.float64)
-        if horizon.ndim != 3 or horizon.shape[0] != n or horizon.shape[-1] < 2:
-            raise ValueError(f"predicted: expected shape ({n}, N_p + 1, 3), got {horizon.shape}")
-        ax.add_collection(
-            LineCollection([h[:, :2] for h in horizon], colors=colours, linestyles="--", linewidths=1.0, zorder=4)
-        )
-        handles.append(Line2D([], [], color=colours[0], ls="--", label="predicted"))
+        handles.append(_draw_predicted(ax, predicted, colours))
+    _draw_robots(ax, scenario, poses, colours)
+    _finish_axes(ax, scenario, handles, title)
+    return ax
 
+
+def _draw_trails(ax: Axes, trails: np.ndarray | Sequence[np.ndarray], colours: list[str]) -> Line2D:
+    """Past positions ``(T, N, >= 2)`` as one line per robot; the legend handle."""
+    n = len(colours)
+    paths = _points(trails, "trails", n)
+    if paths.ndim != 3:
+        raise ValueError(f"trails: expected shape (T, {n}, 2 or 3), got {paths.shape}")
+    lines = [paths[:, i, :2] for i in range(n)]
+    ax.add_collection(LineCollection(lines, colors=colours, linewidths=1.2, zorder=2))
+    return Line2D([], [], color=colours[0], lw=1.2, label="trail")
+
+
+def _draw_references(ax: Axes, references: np.ndarray, tube_radius: float | None, n: int) -> Line2D:
+    """Tube centres as crosses, with the black ``R_M`` circles when ``tube_radius`` is given; the legend handle."""
+    centres = _points(references, "references", n)
+    refs = centres.reshape(-1, centres.shape[-1])
+    ax.plot(refs[:, 0], refs[:, 1], ls="", marker="+", color="black", ms=6, zorder=4)
+    if tube_radius is None:
+        return Line2D([], [], ls="", marker="+", color="black", label="reference")
+    if not np.isfinite(tube_radius) or tube_radius <= 0:
+        raise ValueError(f"tube_radius: expected a positive number, got {tube_radius!r}")
+    tubes = [Circle(tuple(p[:2]), tube_radius) for p in refs]
+    ax.add_collection(PatchCollection(tubes, facecolor="none", edgecolor="black", linewidths=0.8, zorder=3))
+    return Line2D([], [], ls="", marker="o", mfc="none", mec="black", ms=11, label="tube $R_M$")
+
+
+def _draw_predicted(ax: Axes, predicted: np.ndarray, colours: list[str]) -> Line2D:
+    """The predicted horizon ``(N, N_p + 1, >= 2)``, dashed; the legend handle."""
+    n = len(colours)
+    horizon = np.asarray(predicted, dtype=np.float64)
+    if horizon.ndim != 3 or horizon.shape[0] != n or horizon.shape[-1] < 2:
+        raise ValueError(f"predicted: expected shape ({n}, N_p + 1, 3), got {horizon.shape}")
+    ax.add_collection(
+        LineCollection([h[:, :2] for h in horizon], colors=colours, linestyles="--", linewidths=1.0, zorder=4)
+    )
+    return Line2D([], [], color=colours[0], ls="--", label="predicted")
+
+
+def _draw_robots(ax: Axes, scenario: Scenario, poses: np.ndarray, colours: list[str]) -> None:
+    """Goals as squares, robots as red discs with a heading tick."""
+    radius = scenario.robot.radius
     ax.scatter(scenario.goals[:, 0], scenario.goals[:, 1], marker="s", s=45, c=colours, edgecolors="black", zorder=5)
     bodies = [Circle(tuple(p[:2]), radius) for p in poses]
     ax.add_collection(PatchCollection(bodies, facecolor=ROBOT_FACE, edgecolor="darkred", alpha=0.85, zorder=6))
     tips = poses[:, :2] + radius * np.stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])], axis=-1)
     ax.add_collection(LineCollection(np.stack([poses[:, :2], tips], axis=1), colors="black", linewidths=1.5, zorder=7))
 
+
+def _finish_axes(ax: Axes, scenario: Scenario, handles: list[Line2D], title: str | None) -> None:
+    """Limits, labels, grid, legend and title."""
     xmin, xmax, ymin, ymax = scenario.arena
     ax.set_xlim(xmin, xmax)
     ax.set_ylim(ymin, ymax)
@@ -157,7 +179,6 @@ def draw_scene(
     )
     if title:
         ax.set_title(title)
-    return ax
 
 
 class FrameCanvas:
