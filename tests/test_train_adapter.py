@@ -201,3 +201,23 @@ def test_bad_actions_and_arguments_raise(actions, match):
         ParkingVecEnv("thesis", copies=0)
     with pytest.raises(ValueError, match="max_obstacles"):
         RandomScenarios(min_obstacles=2, max_obstacles=1)
+
+
+def test_set_attr_survives_the_curriculum_redraw_at_episode_end():
+    # Built with max_steps = 4, then set to 6: both the running episodes and the episodes of the
+    # scenarios drawn at their end must run 6 steps (spinning never parks nor collides).
+    env = ParkingVecEnv(RandomScenarios(n_robots=2, max_obstacles=1), copies=2, max_steps=4)
+    env.seed(0)
+    env.reset()
+    env.set_attr("max_steps", 6)
+    ends = []
+    for t in range(1, 13):
+        _obs, _r, dones, infos = env.step(_spin_all(env))
+        if dones.any():
+            assert dones.all() and all(info["TimeLimit.truncated"] for info in infos)
+            ends.append(t)
+    assert ends == [6, 12]
+    assert env.get_attr("max_steps") == [6] * 4
+    # Only the copies named keep it: copy 1 (indices 2, 3) goes back to nothing set on it.
+    env.set_attr("max_steps", 3, indices=[0, 1])
+    assert env.get_attr("max_steps") == [3, 3, 6, 6]

@@ -28,7 +28,7 @@ observations; without a seed, fresh entropy.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -87,8 +87,9 @@ class RandomScenarios:
 
     def draw(self, rng: np.random.Generator) -> Scenario:
         """One scenario; a random one's generator seed is below :data:`HELD_OUT_SEED_BASE`."""
-        if self.mix_in_probability > 0 and rng.random() < self.mix_in_probability:
-            assert self.mix_in is not None
+        # mix_in is set whenever mix_in_probability > 0 (__post_init__), so the random number is
+        # drawn exactly when the probability is positive.
+        if self.mix_in is not None and self.mix_in_probability > 0 and rng.random() < self.mix_in_probability:
             return self.mix_in
         n_obstacles = int(rng.integers(self.min_obstacles, self.max_obstacles + 1))
         return random_scenario(
@@ -121,7 +122,8 @@ class ParkingVecEnv(VecEnv):
 
     ``get_attr``/``set_attr``/``env_method`` reach the simulator of each index's copy (the
     robots of a copy share it): ``get_attr("scenario")`` gives each robot's scenario,
-    ``set_attr("max_steps", 500)`` changes the horizon, and ``env_method`` calls a simulator
+    ``set_attr("max_steps", 500)`` changes the horizon (under the curriculum it is set again on
+    every simulator that later replaces that copy), and ``env_method`` calls a simulator
     method once per distinct simulator, returning its result for every index. No gymnasium
     wrappers are involved, so ``env_is_wrapped`` is ``False`` everywhere.
 
@@ -157,11 +159,13 @@ class ParkingVecEnv(VecEnv):
         self.copies = int(copies)
         self.overrides = dict(overrides)
         self.curriculum = scenario if isinstance(scenario, RandomScenarios) else None
+        # Attributes given to set_attr, per copy: a copy's next simulator (curriculum) gets them too.
+        self._attributes: list[dict[str, Any]] = [{} for _ in range(self.copies)]
         self._rng = np.random.default_rng(_entropy())
-        if self.curriculum is None:
-            self.sims = [BatchedParking(load_scenario(scenario), self.copies, **self.overrides)]
+        if isinstance(scenario, RandomScenarios):
+            self.sims = [self._random_sim(scenario, c, None)[0] for c in range(self.copies)]
         else:
-            self.sims = [self._random_sim(None)[0] for _ in range(self.copies)]
+            self.sims = [BatchedParking(load_scenario(scenario), self.copies, **self.overrides)]
         first = self.sims[0]
         self.n_robots = first.n_robots
         self.scenarios = [s.scenario for s in self.sims for _ in range(s.num_envs)]
@@ -170,14 +174,16 @@ class ParkingVecEnv(VecEnv):
         self._actions: np.ndarray | None = None
         super().__init__(self.copies * self.n_robots, observation_space, action_space)
 
-    def _random_sim(self, seed: int | None) -> tuple[BatchedParking, np.ndarray]:
-        """A one-copy simulator on a freshly drawn scenario, reset; and its first observation.
+    def _random_sim(self, source: RandomScenarios, copy: int, seed: int | None) -> tuple[BatchedParking, np.ndarray]:
+        """Copy ``copy``'s one-copy simulator on a freshly drawn scenario, reset; and its first observation.
 
         Without auto-reset: the copy is replaced (new scenario) when its episode ends, so the
-        observation returned at the end is the terminal one.
+        observation returned at the end is the terminal one. The attributes set on the copy
+        through :meth:`set_attr` are set on the new simulator before its reset.
         """
-        assert self.curriculum is not None
-        sim = BatchedParking(self.curriculum.draw(self._rng), 1, autoreset=False, **self.overrides)
+        sim = BatchedParking(source.draw(self._rng), 1, autoreset=False, **self.overrides)
+        for name, value in self._attributes[copy].items():
+            setattr(sim, name, value)
         obs, _ = sim.reset(seed=int(self._rng.integers(2**63)) if seed is None else seed)
         return sim, obs[0]
 
@@ -190,7 +196,7 @@ class ParkingVecEnv(VecEnv):
         if self.curriculum is not None:
             if seeded:
                 self._rng = np.random.default_rng(seeds[0])
-            drawn = [self._random_sim(s) for s in seeds]
+            drawn = [self._random_sim(self.curriculum, c, s) for c, s in enumerate(seeds)]
             self.sims = [sim for sim, _ in drawn]
             self.scenarios = [sim.scenario for sim in self.sims]
             obs = np.stack([first for _, first in drawn])
@@ -223,14 +229,15 @@ class ParkingVecEnv(VecEnv):
         actions, self._actions = self._actions, None
         if self.curriculum is None:
             obs, rewards, terminated, truncated, sim_infos = self.sims[0].step_unchecked(actions)
-            final = sim_infos.get("final_obs")
-            infos = self._infos(sim_infos, terminated, truncated, final, self.scenarios)
+            infos = self._infos(sim_infos)
+            if (terminated | truncated).any():
+                self._mark_ends(infos, terminated, truncated, sim_infos["final_obs"])
         else:
-            obs, rewards, terminated, truncated, infos = self._step_curriculum(actions)
+            obs, rewards, terminated, truncated, infos = self._step_curriculum(self.curriculum, actions)
         dones = np.repeat(terminated | truncated, self.n_robots)
         return obs.reshape(self.num_envs, -1), rewards.reshape(-1).astype(np.float32), dones, infos
 
-    def _step_curriculum(self, actions: np.ndarray) -> tuple[np.ndarray, ...]:
+    def _step_curriculum(self, source: RandomScenarios, actions: np.ndarray) -> tuple[Any, ...]:
         """Step each copy's own simulator; a copy whose episode ends gets a new random scenario."""
         parts = [sim.step_unchecked(actions[c : c + 1]) for c, sim in enumerate(self.sims)]
         obs = np.concatenate([p[0] for p in parts])
@@ -240,27 +247,22 @@ class ParkingVecEnv(VecEnv):
         keys = ("pose", "distance", "parked", "collided")
         merged = {k: np.concatenate([p[4][k] for p in parts]) for k in keys}
         ended = np.flatnonzero(terminated | truncated)
-        infos = self._infos(merged, terminated, truncated, obs.copy() if len(ended) else None, self.scenarios)
+        infos = self._infos(merged)
+        if len(ended):
+            self._mark_ends(infos, terminated, truncated, obs.copy())
         for c in ended:
-            self.sims[c], obs[c] = self._random_sim(None)
+            self.sims[c], obs[c] = self._random_sim(source, int(c), None)
             self.scenarios[c] = self.sims[c].scenario
         return obs, rewards, terminated, truncated, infos
 
-    def _infos(
-        self,
-        sim_infos: dict[str, np.ndarray],
-        terminated: np.ndarray,
-        truncated: np.ndarray,
-        final: np.ndarray | None,
-        scenarios: Sequence[Scenario],
-    ) -> list[dict[str, Any]]:
-        """Per-robot info dicts; episode-end keys on the robots of the copies that ended."""
+    def _infos(self, sim_infos: dict[str, np.ndarray]) -> list[dict[str, Any]]:
+        """Per-robot info dicts of the step (pose, goal, distance, parked, collided)."""
         n = self.n_robots
         pose, distance = sim_infos["pose"], sim_infos["distance"]
         parked, collided = sim_infos["parked"], sim_infos["collided"]
         infos = []
         for c in range(self.copies):
-            goals = scenarios[c].goals
+            goals = self.scenarios[c].goals
             for i in range(n):
                 infos.append(
                     {
@@ -271,13 +273,18 @@ class ParkingVecEnv(VecEnv):
                         "collided": bool(collided[c, i]),
                     }
                 )
-        assert final is not None or not (terminated | truncated).any()
+        return infos
+
+    def _mark_ends(
+        self, infos: list[dict[str, Any]], terminated: np.ndarray, truncated: np.ndarray, final: np.ndarray
+    ) -> None:
+        """Episode-end keys on the robots of the copies that ended; ``final`` is ``(B, N, obs_dim)``."""
+        n = self.n_robots
         for c in np.flatnonzero(terminated | truncated):
             for i in range(n):
                 info = infos[c * n + i]
                 info["terminal_observation"] = final[c, i]
                 info["TimeLimit.truncated"] = bool(truncated[c] and not terminated[c])
-        return infos
 
     def task_settings_dict(self) -> dict[str, Any]:
         """The :class:`swarm_env.batched.TaskSettings` of the copies as plain data (saved with a model)."""
@@ -304,9 +311,15 @@ class ParkingVecEnv(VecEnv):
         return [getattr(self._sim_of(i)[1], attr_name) for i in self._indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        """Set ``attr_name`` on the simulator of each index (shared by the robots of a copy)."""
+        """Set ``attr_name`` on the simulator of each index (shared by the robots of a copy).
+
+        The value stays with the copies of those indices: under the curriculum, the simulator
+        that replaces a copy at its episode end gets it too.
+        """
         for sim in self._distinct(indices):
             setattr(sim, attr_name, value)
+        for i in self._indices(indices):
+            self._attributes[i // self.n_robots][attr_name] = value
 
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any):
         """Call ``method_name`` once per distinct simulator; its result is repeated for each index."""
