@@ -59,11 +59,11 @@ class SwitchedAffine:
         """Auxiliary switching law ``argmin_sigma DeltaV_sigma(z)``, ``(...)`` ints."""
         return np.argmin(self.delta_v(z), axis=-1)
 
-    def step(self, z: np.ndarray, modes: np.ndarray) -> np.ndarray:
-        """Closed-loop affine step ``A_sigma z + B_sigma`` for given ``modes``, ``(..., 2)``."""
-        return np.einsum("...ij,...j->...i", self.A[modes], z) + self.B[modes]
+    def step(self, z: np.ndarray, motions: np.ndarray) -> np.ndarray:
+        """Closed-loop affine step ``A_sigma z + B_sigma`` for given ``motions``, ``(..., 2)``."""
+        return np.einsum("...ij,...j->...i", self.A[motions], z) + self.B[motions]
 
 
-def auxiliary_modes(poses: np.ndarray, references: np.ndarray, system: SwitchedAffine) -> np.ndarray:
+def auxiliary_motions(poses: np.ndarray, references: np.ndarray, system: SwitchedAffine) -> np.ndarray:
     """Motion chosen by the auxiliary law for each robot, ``(...)`` ints."""
     return system.law(rotated_coordinates(poses, references))

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.auxiliary import SwitchedAffine, auxiliary_modes
+from baselines.auxiliary import SwitchedAffine, auxiliary_motions
 from swarm_env.evaluation.controller import Controller, Plan, build_settings
 from swarm_env.scenario import Scenario
 
@@ -35,6 +35,6 @@ class GreedyController(Controller):
         self.system = SwitchedAffine.from_robot(self.scenario.robot, self.scenario.dt)
 
     def plan(self, poses: np.ndarray) -> Plan:
-        modes = auxiliary_modes(poses, self.scenario.goals, self.system)
+        motions = auxiliary_motions(poses, self.scenario.goals, self.system)
         cost = float(np.sum((poses[:, :2] - self.scenario.goals) ** 2))
-        return Plan(modes[:, None].astype(np.int64), cost, "optimal")
+        return Plan(motions[:, None].astype(np.int64), cost, "optimal")

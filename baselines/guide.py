@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
+from shapely import LineString
 
 from swarm_env.scenario import Scenario, load_scenario
 from swarm_env.validation import check_number
@@ -282,14 +283,8 @@ class GeodesicGuide:
 
 
 def _point_along(path: np.ndarray, length: float) -> np.ndarray:
-    """The point at arc length ``length`` along the polyline ``path`` ``(P, 2)`` (its end if shorter)."""
-    seg = np.diff(path, axis=0)
-    seg_len = np.linalg.norm(seg, axis=1)
-    cumulative = np.concatenate([[0.0], np.cumsum(seg_len)])
-    if length >= cumulative[-1]:
-        return path[-1].copy()
-    k = int(np.searchsorted(cumulative, length, side="right")) - 1
-    return path[k] + (length - cumulative[k]) / max(seg_len[k], 1e-300) * seg[k]
+    """The point at arc length ``length`` along the polyline ``path`` ``(P >= 2, 2)`` (its end if shorter)."""
+    return np.asarray(LineString(path).interpolate(length).coords[0], dtype=np.float64)
 
 
 def _pull_string(start: np.ndarray, chain: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> list[np.ndarray]:

@@ -50,8 +50,9 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
+from shapely import LineString, Point
 
-from baselines.auxiliary import SwitchedAffine, auxiliary_modes
+from baselines.auxiliary import SwitchedAffine, auxiliary_motions
 from baselines.guide import GeodesicGuide
 from baselines.reachable import reachable_set
 from swarm_env.evaluation.controller import Controller, Plan, build_settings
@@ -119,8 +120,9 @@ class TubeSettings:
 def disturbance_displacement(scenario: Scenario) -> float:
     """``D_d``: the largest displacement per step the scenario's disturbance can cause (m).
 
-    Additive: ``magnitude * T``; multiplicative: ``magnitude * a_1 * T`` (the moving motions);
-    Gaussian distributions give their 3-sigma value, not a hard bound.
+    The largest per-motion bound of the disturbance's kind (its model in
+    :mod:`swarm_env.disturbances`): ``magnitude * T`` for additive, ``magnitude * a_1 * T`` for
+    multiplicative. Gaussian distributions give their 3-sigma value, not a hard bound.
     """
     return float(np.max(scenario.disturbance.displacement_bound(scenario.robot.v, scenario.dt), initial=0.0))
 
@@ -231,7 +233,7 @@ class TubeMPC(Controller):
         s, n, h = self.settings, self.scenario.n_robots, self.settings.horizon
         current = self._reference
         self.references = current.copy()
-        modes = auxiliary_modes(poses, current, self.system)[:, None].astype(np.int64)
+        motions = auxiliary_motions(poses, current, self.system)[:, None].astype(np.int64)
         candidate = self._candidate if self._candidate is not None else np.repeat(current[:, None], h, axis=1)
         target = self.scenario.goals if self.guide is None else self.guide.carrot(current, self._lookahead)
         target = self._deadlock_targets(current, target)
@@ -242,7 +244,7 @@ class TubeMPC(Controller):
             # Stay put: "stay" is always feasible next time, so forget the old plan too.
             self._candidate = None
             info["references"] = np.repeat(current[:, None], h + 1, axis=1)
-            return Plan(modes, float("nan"), status, info=info)
+            return Plan(motions, float("nan"), status, info=info)
         planned = np.asarray(self._refs.value).reshape(n, h, 2)
         step = planned[:, 0] - current
         length = np.linalg.norm(step, axis=1, keepdims=True)
@@ -251,7 +253,7 @@ class TubeMPC(Controller):
         self._history.append(self._reference.copy())
         self._candidate = np.concatenate([planned[:, 1:], planned[:, -1:]], axis=1)
         info["references"] = np.concatenate([current[:, None], planned], axis=1)
-        return Plan(modes, float(self.problem.value), status, info=info)
+        return Plan(motions, float(self.problem.value), status, info=info)
 
     def _deadlock_targets(self, current: np.ndarray, target: np.ndarray) -> np.ndarray:
         """Targets after resolving head-on stalls of two references (our addition to the seed).
@@ -286,7 +288,7 @@ class TubeMPC(Controller):
             a, b = int(i[p]), int(j[p])
             if a in self._yielding or b in self._yielding:
                 continue
-            paths = {r: self._geodesic_path(current, r) for r in (a, b)}
+            paths = {r: self._geodesic_path(self.guide, current, r) for r in (a, b)}
             history = np.asarray(self._history)
             # Clearance of each one's way back (its history) from the other's way forward.
             back_clear = {r: min(_distance_to_path(q, paths[o]) for q in history[::10, r]) for r, o in ((a, b), (b, a))}
@@ -297,12 +299,12 @@ class TubeMPC(Controller):
             target[yielder] = self._history[max(len(self._history) - 1 - 2 * s.yield_after, 0)][yielder]
         return target
 
-    def _geodesic_path(self, current: np.ndarray, robot: int, spacing: float = 0.05) -> np.ndarray:
+    @staticmethod
+    def _geodesic_path(guide: GeodesicGuide, current: np.ndarray, robot: int, spacing: float = 0.05) -> np.ndarray:
         """Points every ``spacing`` m along ``robot``'s geodesic path from its reference to its goal."""
-        assert self.guide is not None
-        total = float(self.guide.distance(current[:, None])[robot, 0])
+        total = float(guide.distance(current[:, None])[robot, 0])
         lengths = np.arange(spacing, total + spacing, spacing)
-        points = [current[robot]] + [self.guide.carrot(current, float(length))[robot] for length in lengths]
+        points = [current[robot]] + [guide.carrot(current, float(length))[robot] for length in lengths]
         return np.asarray(points)
 
     def _set_parameters(self, start: np.ndarray, target: np.ndarray, candidate: np.ndarray) -> None:
@@ -355,10 +357,6 @@ class TubeMPC(Controller):
 
 
 def _distance_to_path(point: np.ndarray, path: np.ndarray) -> float:
-    """Distance from ``point`` to the polyline ``path`` ``(P, 2)``."""
-    if len(path) == 1:
-        return float(np.linalg.norm(point - path[0]))
-    a, b = path[:-1], path[1:]
-    ab = b - a
-    t = np.clip(np.einsum("pi,pi->p", point - a, ab) / np.maximum(np.einsum("pi,pi->p", ab, ab), 1e-18), 0.0, 1.0)
-    return float(np.min(np.linalg.norm(a + t[:, None] * ab - point, axis=1)))
+    """Distance from ``point`` to the polyline ``path`` ``(P, 2)`` (a single point when ``P = 1``)."""
+    line = Point(path[0]) if len(path) == 1 else LineString(path)
+    return float(line.distance(Point(point)))

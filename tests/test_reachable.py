@@ -132,12 +132,12 @@ def test_regions_agree_with_the_auxiliary_law():
     regions = switching_regions(SYSTEM, 1.0)
     rng = np.random.default_rng(3)
     z = rng.uniform(-1.0, 1.0, (2000, 2))
-    modes = SYSTEM.law(z)
+    motions = SYSTEM.law(z)
     import shapely
 
     for sigma, region in enumerate(regions):
         inside = shapely.contains_xy(region.buffer(1e-12), z[:, 0], z[:, 1])
-        assert np.all(inside[modes == sigma])
+        assert np.all(inside[motions == sigma])
     assert sum(r.area for r in regions) == pytest.approx(4.0, rel=1e-9)
 
 

@@ -21,7 +21,7 @@ def thesis_tube():
     return TubeMPC(THESIS)
 
 
-def _modes(controller, poses):
+def _motions(controller, poses):
     actions = controller.act(poses)
     return np.array([actions[a] for a in controller.agents])
 
@@ -41,11 +41,11 @@ def test_problem_is_dpp_and_never_rebuilt(thesis_tube):
     problem = controller.problem
     assert problem.is_dpp()
     poses = THESIS.starts.copy()
-    _modes(controller, poses)
+    _motions(controller, poses)
     compiled = problem._cache.param_prog
     assert compiled is not None
     for _ in range(3):
-        _modes(controller, poses)
+        _motions(controller, poses)
     assert controller.problem is problem
     # The parametrised program compiled at the first solve is reused, not recompiled.
     assert problem._cache.param_prog is compiled
@@ -80,7 +80,7 @@ def test_failed_solves_spin_and_are_counted(monkeypatch):
     assert set(actions.values()) == {SAFE_MOTION}
     assert controller.stats.fallbacks == 1
     monkeypatch.undo()
-    _modes(controller, THESIS.starts)
+    _motions(controller, THESIS.starts)
     np.testing.assert_allclose(controller.references, before)  # the reference stayed put
 
 
@@ -92,8 +92,8 @@ def test_overlapping_initial_references_stay_feasible():
     v, omega = scenario.robot.v, scenario.robot.omega
     start_gap = np.linalg.norm(scenario.starts[:, None, :2] - scenario.starts[None, :, :2], axis=-1)
     for _ in range(15):
-        modes = _modes(controller, poses)
-        poses = disturbed_step(poses, v[modes], omega[modes], scenario.dt, scenario.disturbance, None)
+        motions = _motions(controller, poses)
+        poses = disturbed_step(poses, v[motions], omega[motions], scenario.dt, scenario.disturbance, None)
     assert controller.stats.fallbacks == 0
     assert set(controller.stats.statuses) == {"optimal"}
     # References may not get deeper into each other's discs: pair gaps never shrink below
@@ -111,7 +111,7 @@ def _closed_loop_errors(controller, scenario, seed: int, steps: int, adversarial
     v, omega = scenario.robot.v, scenario.robot.omega
     worst = 0.0
     for _ in range(steps):
-        modes = _modes(controller, poses)
+        motions = _motions(controller, poses)
         worst = max(worst, float(np.linalg.norm(poses[:, :2] - controller.references, axis=1).max()))
         noise = draw_noise(rng, (scenario.n_robots,), scenario.disturbance.distribution)
         if adversarial:
@@ -119,7 +119,7 @@ def _closed_loop_errors(controller, scenario, seed: int, steps: int, adversarial
             away = poses[:, :2] - controller.references
             away /= np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-12)
             noise[:, :2] = np.where(np.linalg.norm(away, axis=1, keepdims=True) > 0, away, [1.0, 0.0])
-        poses = disturbed_step(poses, v[modes], omega[modes], scenario.dt, scenario.disturbance, noise)
+        poses = disturbed_step(poses, v[motions], omega[motions], scenario.dt, scenario.disturbance, noise)
     return max(worst, float(np.linalg.norm(poses[:, :2] - controller._reference, axis=1).max()))
 
 
