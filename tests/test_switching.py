@@ -2,9 +2,11 @@
 
 The brute force enumerates every joint switching sequence of all robots
 (``M^(N ceil(N_p / b))``), rolls each out with :func:`swarm_env.dynamics.step` from the
-current poses (no rotation trick, no pruning, no coupling groups), writes the costs of
-eq. (9), (13), (16) and the face inequalities ``h_j . p >= S_j + margin`` of eq. (10), (14),
-(18) out by hand, and takes the minimum. The engine must return the same objective to 1e-9.
+current poses (no rotation trick, no pruning, no coupling groups, no lazy constraints), writes
+the face inequalities ``h_j . p >= S_j + margin`` of eq. (10) out by hand, and takes the
+minimum. The engine must return the same objective to 1e-9. The stage costs and margins of
+eq. (9), (12)-(16), (18)-(19) come from the strategy objects, whose numbers are checked by hand
+in ``tests/test_strategies.py`` and in the one-robot two-step case below.
 """
 
 from __future__ import annotations
@@ -15,9 +17,19 @@ from dataclasses import fields
 
 import numpy as np
 import pytest
-from scipy.stats import norm
 
 from baselines.guide import GeodesicGuide
+from baselines.strategies import (
+    BallMargin,
+    BallPropagation,
+    ChanceMargin,
+    ExpectedCost,
+    Margin,
+    Propagation,
+    StageCost,
+    VariancePropagation,
+    WorstCaseCost,
+)
 from baselines.switching import (
     NominalMPC,
     RobustMPC,
@@ -31,6 +43,15 @@ from swarm_env.scenario import load_scenario, scenario_from_dict
 
 THESIS = load_scenario("thesis")
 R_ROB = THESIS.robot.radius
+
+
+def _strategies(kind, bound, variance, sigma0, epsilon, quantile):
+    """Propagation, stage cost and margin of one design (what the controller under test picks)."""
+    if kind == "nominal":
+        return Propagation(), StageCost(), Margin()
+    if kind == "robust":
+        return BallPropagation(np.asarray(bound)), WorstCaseCost(), BallMargin()
+    return VariancePropagation(np.asarray(variance), sigma0), ExpectedCost(), ChanceMargin(epsilon, quantile)
 
 
 def brute_force(
@@ -48,7 +69,7 @@ def brute_force(
     guide=None,
     weight=0.0,
 ):
-    """Minimum objective over all joint sequences (``inf`` if none is feasible) and its modes."""
+    """Minimum objective over all joint sequences (``inf`` if none is feasible) and its motions."""
     robot = scenario.robot
     n, m = len(poses), robot.n_motions
     blocks = -(-horizon // blocking)
@@ -61,19 +82,10 @@ def brute_force(
         traj.append(p[..., :2])
     pos = np.stack(traj, axis=2)  # (J, N, N_p, 2)
     dist2 = ((pos - scenario.goals[None, :, None, :]) ** 2).sum(-1)
-    if kind == "nominal":
-        unc = np.zeros(seq.shape)
-        stage = dist2
-        single = unc
-    elif kind == "robust":
-        unc = np.cumsum(bound[seq], axis=2)  # R_t(k), eq. (12)
-        stage = (np.sqrt(dist2) + unc) ** 2  # eq. (13)
-        single = unc  # eq. (14)
-    else:
-        unc = sigma0 + np.cumsum(variance[seq], axis=2)  # Sigma(k), eq. (15)
-        stage = dist2 + 2 * unc  # eq. (16)
-        f = math.sqrt((1 - epsilon) / epsilon) if quantile == "cantelli" else norm.ppf(1 - epsilon)
-        single = f * np.sqrt(unc)
+    propagation, stage_cost, margin = _strategies(kind, bound, variance, sigma0, epsilon, quantile)
+    unc = propagation.propagate(seq)  # (J, N, N_p)
+    stage = stage_cost.stage(dist2, unc)
+    single = margin.single(unc)
     cost = stage.sum(axis=(1, 2))
     if guide is not None:
         cost = cost + weight * (guide.distance(np.moveaxis(pos[:, :, -1, :], 1, 0)) ** 2).sum(axis=0)
@@ -84,12 +96,7 @@ def brute_force(
         lhs = pos @ h.T  # (J, N, N_p, n)
         ok &= np.any(lhs >= offsets + single[..., None], axis=-1).all(axis=(1, 2))
     for i, j in itertools.combinations(range(n), 2):
-        if kind == "nominal":
-            pair = np.zeros(unc.shape[::2])
-        elif kind == "robust":
-            pair = unc[:, i] + unc[:, j]
-        else:
-            pair = f * np.sqrt(unc[:, i] + unc[:, j])
+        pair = margin.pair(unc[:, i], unc[:, j])
         hi, hj = pos[:, i] @ h.T, pos[:, j] @ h.T  # (J, N_p, n)
         # Convention: each robot outside the n-gon around the other (both orders).
         ok &= np.any(hi >= hj + 2 * R_ROB + pair[..., None], axis=-1).all(axis=1)
@@ -199,7 +206,7 @@ def test_plan_is_the_brute_force_optimum(seed):
             ),
         ),
     ]
-    for ctrl, (expected, _modes) in runs:
+    for ctrl, (expected, _motions) in runs:
         plan = ctrl.plan(starts)
         if math.isinf(expected):
             assert plan.status == "infeasible", ctrl.name
@@ -207,7 +214,7 @@ def test_plan_is_the_brute_force_optimum(seed):
         assert plan.status == "optimal", (ctrl.name, plan.info)
         assert plan.cost == pytest.approx(expected, abs=1e-9, rel=0), ctrl.name
         assert plan.motions.shape == (n, horizon)
-        # The returned modes realise the returned cost and are feasible: re-evaluate them alone.
+        # The returned motions realise the returned cost and are feasible: re-evaluate them alone.
         kind = ctrl.name
         sc = {"nominal": sc_nom, "robust": sc_rob, "stochastic": sc_sto}[kind]
         again, _ = _evaluate(sc, starts, kind, plan.motions, faces, bound, variance, sigma0, epsilon, quantile)
@@ -224,35 +231,26 @@ def _extra(ctrl):
     return {"epsilon": s.epsilon, "quantile": s.quantile, "initial_variance": s.initial_variance}
 
 
-def _evaluate(sc, starts, kind, modes, faces, bound, variance, sigma0, epsilon, quantile):
+def _evaluate(sc, starts, kind, motions, faces, bound, variance, sigma0, epsilon, quantile):
     """Objective of one joint sequence, by the brute force restricted to it (``inf`` if infeasible)."""
     robot = sc.robot
     one = scenario_from_dict(sc.to_dict(), source="one")
     p = starts.copy()
     pos = []
-    for k in range(modes.shape[1]):
-        p = step(p, robot.v[modes[:, k]], robot.omega[modes[:, k]], sc.dt)
+    for k in range(motions.shape[1]):
+        p = step(p, robot.v[motions[:, k]], robot.omega[motions[:, k]], sc.dt)
         pos.append(p[:, :2])
     pos = np.stack(pos, axis=1)  # (N, N_p, 2)
     d2 = ((pos - one.goals[:, None]) ** 2).sum(-1)
-    if kind == "nominal":
-        cost, unc, single = d2.sum(), np.zeros(modes.shape), np.zeros(modes.shape)
-        f = 0.0
-    elif kind == "robust":
-        unc = np.cumsum(bound[modes], axis=1)
-        cost, single = ((np.sqrt(d2) + unc) ** 2).sum(), unc
-        f = 0.0
-    else:
-        unc = sigma0 + np.cumsum(variance[modes], axis=1)
-        cost = (d2 + 2 * unc).sum()
-        f = math.sqrt((1 - epsilon) / epsilon) if quantile == "cantelli" else norm.ppf(1 - epsilon)
-        single = f * np.sqrt(unc)
+    propagation, stage_cost, margin = _strategies(kind, bound, variance, sigma0, epsilon, quantile)
+    unc = propagation.propagate(motions)
+    cost, single = stage_cost.stage(d2, unc).sum(), margin.single(unc)
     normals = face_normals(faces)
     for c, r in zip(one.obstacle_centers, one.obstacle_radii, strict=True):
         if np.any(polytope_margin(pos, c, r + R_ROB, normals) < single):
             return math.inf, None
     for i, j in itertools.combinations(range(len(starts)), 2):
-        pair = {"nominal": 0 * unc[i], "robust": unc[i] + unc[j]}.get(kind, f * np.sqrt(unc[i] + unc[j]))
+        pair = margin.pair(unc[i], unc[j])
         for a, b in ((i, j), (j, i)):
             if np.any(polytope_margin(pos[a], pos[b], 2 * R_ROB, normals) < pair):
                 return math.inf, None
@@ -385,9 +383,9 @@ def test_robust_keeps_true_positions_outside_the_polytopes(seed):
     poses = sc.starts.copy()
     normals = face_normals(8)
     for _ in range(150):
-        modes = np.array(list(ctrl.act(poses).values()))
+        motions = np.array(list(ctrl.act(poses).values()))
         noise = draw_noise(rng, (sc.n_robots,), "bounded")
-        poses = disturbed_step(poses, sc.robot.v[modes], sc.robot.omega[modes], sc.dt, sc.disturbance, noise)
+        poses = disturbed_step(poses, sc.robot.v[motions], sc.robot.omega[motions], sc.dt, sc.disturbance, noise)
         robots, obstacles = min_clearances(poses[:, :2], sc.obstacle_centers, sc.obstacle_radii, R_ROB)
         assert robots.min() >= 0 and obstacles.min() >= 0
         obstacle_margin = polytope_margin(
@@ -396,3 +394,46 @@ def test_robust_keeps_true_positions_outside_the_polytopes(seed):
         assert obstacle_margin.min() >= 0
         assert polytope_margin(poses[0, :2], poses[1, :2], 2 * R_ROB, normals) >= 0
     assert ctrl.stats.fallbacks == 0
+
+
+# -- one robot, two steps, by hand ---------------------------------------------------------
+
+
+def _spin_and_straight(obstacle: bool = True):
+    """One robot at the origin heading +x, goal (1, 0); motions: spin and straight ahead.
+
+    Straight at v_max = 0.2 m/s moves 0.02 m per step, so the sequence (1, 1) visits (0.02, 0) and
+    (0.04, 0), 0.98 and 0.96 m from the goal; (1, 0) stays at (0.02, 0). An obstacle of radius
+    0.1 at (0.21, 0) leaves, at (0.04, 0), face 4 (normal -x) of the 8-gon of radius
+    0.1 + 0.055 a margin of 0.21 - 0.04 - 0.155 = 0.015 m, and 0.035 m at (0.02, 0).
+    """
+    raw = THESIS.to_dict()
+    raw["robot"]["motions"] = [[1.0, -1.0], [1.0, 1.0]]
+    raw.update(
+        robots=[{"start": [0.0, 0.0, 0.0], "goal": [1.0, 0.0]}],
+        obstacles=[{"center": [0.21, 0.0], "radius": 0.1}] if obstacle else [],
+        controllers={},
+    )
+    return scenario_from_dict(raw, source="hand")
+
+
+def test_one_robot_two_steps_worked_out_by_hand():
+    sc = _spin_and_straight()
+    pose = sc.starts.copy()
+    # Nominal: (1, 1) is feasible (margin 0.015 >= 0), cost (9) 0.98^2 + 0.96^2 = 1.882.
+    plan = NominalMPC(sc, horizon=2).plan(pose)
+    assert plan.motions.tolist() == [[1, 1]] and plan.cost == pytest.approx(1.882, abs=1e-12)
+    # Robust, D_M = 0.01 for the straight motion: R_t = (0.01, 0.02) on (1, 1), whose margin 0.015
+    # at step 2 is below 0.02; (1, 0) has R_t = (0.01, 0.01) <= 0.035, cost (13) 2 (0.98 + 0.01)^2.
+    plan = RobustMPC(sc, horizon=2, disturbance_bound=[0.0, 0.01]).plan(pose)
+    assert plan.motions.tolist() == [[1, 0]] and plan.cost == pytest.approx(2 * 0.99**2, abs=1e-12)
+    # Stochastic, Sigma_D = 1e-4 m^2: Cantelli f(0.1) = 3 asks 3 sqrt(2e-4) = 0.042 > 0.015 at step 2
+    # of (1, 1); (1, 0) needs 3 sqrt(1e-4) = 0.03 <= 0.035, cost (16) 2 (0.98^2 + 2e-4) = 1.9212.
+    plan = StochasticMPC(sc, horizon=2, variance=[0.0, 1e-4]).plan(pose)
+    assert plan.motions.tolist() == [[1, 0]] and plan.cost == pytest.approx(1.9212, abs=1e-12)
+    # The Gaussian quantile 1.2816 still asks 0.0181 > 0.015 at step 2 of (1, 1).
+    plan = StochasticMPC(sc, horizon=2, variance=[0.0, 1e-4], quantile="gaussian").plan(pose)
+    assert plan.motions.tolist() == [[1, 0]]
+    # Without the obstacle the chance margin is gone and (1, 1) wins: 0.98^2 + 0.96^2 + 2 (1e-4 + 2e-4).
+    plan = StochasticMPC(_spin_and_straight(obstacle=False), horizon=2, variance=[0.0, 1e-4]).plan(pose)
+    assert plan.motions.tolist() == [[1, 1]] and plan.cost == pytest.approx(1.882 + 6e-4, abs=1e-12)
