@@ -123,6 +123,10 @@ def test_controller_plans_one_motion_per_robot_from_the_env_observation(trained)
 def test_controller_rejects_missing_files_and_mismatched_scenarios(trained, tmp_path):
     with pytest.raises(ValueError, match="file not found"):
         PPOController("thesis", model=tmp_path / "nope.zip")
+    # "." is what an empty path after "ppo:" becomes; it is a directory, not a missing file.
+    for directory in (tmp_path, ".", "docs"):
+        with pytest.raises(ValueError, match="is a directory; expected a model.zip"):
+            PPOController("thesis", model=directory)
     bad = tmp_path / "bad.zip"
     bad.write_text("not a zip")
     with pytest.raises(ValueError, match="not a stable-baselines3 PPO"):
@@ -144,3 +148,33 @@ def test_controller_rejects_missing_files_and_mismatched_scenarios(trained, tmp_
 def test_only_ppo_is_accepted():
     result = _run("-m", "train.ppo", "--algo", "sac", "--out", "unused", "--timesteps", "10")
     assert result.returncode == 2 and "invalid choice: 'sac'" in result.stderr
+
+
+def test_controller_predicts_on_one_torch_thread_and_restores_the_callers_setting(trained):
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        controller = PPOController("thesis", model=trained / "model.zip")
+        assert torch.get_num_threads() == 2  # the constructor changes nothing global
+        seen = []
+        predict = controller.model.predict
+
+        def spy(*args, **kwargs):
+            seen.append(torch.get_num_threads())
+            return predict(*args, **kwargs)
+
+        controller.model.predict = spy
+        controller.plan(load_scenario("thesis").starts)
+        assert seen == [1] and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_swarm_eval_says_a_directory_is_not_a_model():
+    result = _run("-m", "swarm_env.evaluation.cli", "--controller", "ppo:docs", "--episodes", "1", "--no-progress")
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        "swarm-eval: error: model: 'docs' is a directory; expected a model.zip (swarm-train writes DIR/model.zip)"
+    ]

@@ -8,6 +8,8 @@ the plan is the first motion of each robot, ``modes`` ``(N, 1)``, like the tube 
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -44,17 +46,39 @@ class PPOSettings:
         check_bool("deterministic", self.deterministic)
 
 
+@contextmanager
+def one_torch_thread() -> Iterator[None]:
+    """Run the block with torch on one thread (SPEC section 7), then restore the caller's setting.
+
+    A policy this small is slower on several threads (the pool's hand-offs cost more than the
+    matrix products), and a process pool of evaluation workers must not oversubscribe the cores.
+    Setting and restoring costs well under a microsecond, so it wraps every ``predict``.
+    """
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def load_model(model: str | Path | PPO) -> PPO:
     """A PPO model from a ``model.zip`` path (or the model itself), on CPU.
 
     Raises:
-        ValueError: the file does not exist or is not an SB3 PPO archive.
+        ValueError: a directory, a missing file, or a file that is not an SB3 PPO archive.
     """
     if isinstance(model, PPO):
         return model
     path = Path(model)
-    if not path.is_file() and path.suffix != ".zip" and path.with_suffix(".zip").is_file():
-        path = path.with_suffix(".zip")
+    if path.is_dir():
+        raise ValueError(
+            f"model: {str(model)!r} is a directory; expected a model.zip (swarm-train writes DIR/model.zip)"
+        )
+    # SB3 saves "name" as "name.zip"; string concatenation, since Path.with_suffix rejects "." and "..".
+    zipped = Path(f"{path}.zip")
+    if not path.is_file() and path.suffix != ".zip" and zipped.is_file():
+        path = zipped
     if not path.is_file():
         raise ValueError(f"model: file not found: {str(model)!r}")
     try:
@@ -86,7 +110,6 @@ class PPOController(Controller):
                 space does not match the scenario (naming both shapes).
         """
         super().__init__(scenario)
-        torch.set_num_threads(1)
         label = "<memory>" if isinstance(model, PPO) else str(model)
         self.settings = build_settings(
             self.settings_class, self.name, self.scenario, {"model": label, "deterministic": deterministic, **settings}
@@ -119,7 +142,8 @@ class PPOController(Controller):
     def plan(self, poses: np.ndarray) -> Plan:
         """One motion per robot from the shared policy; cost = sum of squared goal distances, eq. (9)."""
         obs = self.observations(poses)
-        actions, _ = self.model.predict(obs, deterministic=self.settings.deterministic)
+        with one_torch_thread():
+            actions, _ = self.model.predict(obs, deterministic=self.settings.deterministic)
         cost = float(np.sum((np.asarray(poses)[:, :2] - self.scenario.goals) ** 2))
         return Plan(np.asarray(actions, dtype=np.int64).reshape(-1, 1), cost, "feasible")
 
