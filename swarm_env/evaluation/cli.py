@@ -21,10 +21,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from swarm_env.disturbances import DISTRIBUTIONS, disturbance_kinds
 from swarm_env.evaluation import flags
 from swarm_env.evaluation.registry import GROUP, controller_class, controller_names, make_controller, split_name
-from swarm_env.evaluation.runner import evaluate
-from swarm_env.scenario import load_scenario
+from swarm_env.evaluation.report import SCHEMA_ALL, build_result, format_table
+from swarm_env.evaluation.runner import describe_disturbance, run_episode
+from swarm_env.evaluation.sweep import EpisodeTask, default_workers, grid, run_sweep
+from swarm_env.scenario import expand_scenarios, load_scenario
+from swarm_env.validation import check_int, parse_int_range
 
 
 def _settings_classes(names: list[str], strict: bool) -> tuple[dict[str, type], list[str]]:
@@ -114,17 +118,27 @@ def build_parser(controllers: list[str] | None = None) -> tuple[argparse.Argumen
     )
     parser.add_argument(
         "--scenario",
-        default="thesis",
-        help="built-in name, TOML path or random:N=..,obstacles=..,seed=.. (default: thesis)",
+        nargs="+",
+        default=["thesis"],
+        help="one or more scenarios: built-in name, TOML path or random:N=..,obstacles=..,seed=.. where one field "
+        "may be a range A..B (seed=0..99: 100 layouts, one row) (default: thesis)",
     )
-    parser.add_argument("--disturbance", choices=["none", "multiplicative", "additive"], help="override the kind")
-    parser.add_argument("--distribution", choices=["bounded", "gaussian"], help="override the distribution")
+    parser.add_argument("--disturbance", choices=disturbance_kinds(), help="override the kind")
+    parser.add_argument("--distribution", choices=DISTRIBUTIONS, help="override the distribution")
     parser.add_argument("--magnitude", type=float, help="override the disturbance magnitude")
     parser.add_argument("--heading", type=float, help="override the heading disturbance d3")
     parser.add_argument("--episodes", type=int, default=1, help="number of episodes, seeds S, S+1, ... (default: 1)")
-    parser.add_argument("--seed", type=int, default=0, help="first seed (default: 0)")
+    parser.add_argument("--seed", type=int, default=0, help="first seed S (default: 0)")
+    parser.add_argument("--seeds", help="seeds A..B inclusive, instead of --seed/--episodes (default: S..S+episodes-1)")
     parser.add_argument("--max-steps", type=int, help="cap on the episode length (default: the scenario's)")
-    parser.add_argument("--json", type=Path, help="write the JSON here")
+    parser.add_argument(
+        "--workers", type=int, help=f"episodes in parallel, local processes (default: all cores, {default_workers()})"
+    )
+    parser.add_argument("--ray", action="store_true", help="run the episodes on Ray (extra 'cluster'; local Ray)")
+    parser.add_argument("--ray-address", help="with --ray: address of a running Ray cluster (default: start one)")
+    parser.add_argument("--results", type=Path, help="append one JSON line per finished episode to this .jsonl file")
+    parser.add_argument("--resume", action="store_true", help="with --results: skip the episodes the file holds")
+    parser.add_argument("--json", type=Path, help="write the JSON report (computed from the episode lines) here")
     parser.add_argument(
         "--plot", type=Path, help="draw the first episode here (PNG); with several controllers, one file each"
     )
@@ -145,32 +159,6 @@ def _selected_controllers(argv: list[str]) -> list[str] | None:
     pre.add_argument("--controller", default="nominal")
     known, _ = pre.parse_known_args(argv)
     return [split_name(n)[0] for n in _controller_names(known.controller)]
-
-
-def format_table(results: list[dict[str, Any]]) -> str:
-    """Side-by-side markdown table of several swarm-eval results."""
-    header = (
-        "| controller | success | collisions | median parked step | min robot clr (m) | min obstacle clr (m) "
-        "| fallbacks | solve median (ms) | solve p95 (ms) |"
-    )
-    lines = [header, "|" + "---|" * 9]
-    for r in results:
-        s = r["summary"]
-        lines.append(
-            f"| {r['controller']} | {s['success_rate']:.0%} | {s['collision_rate']:.0%} "
-            f"| {_fmt(s['median_parked_step'])} "
-            f"| {_fmt(s['min_robot_clearance'])} | {_fmt(s['min_obstacle_clearance'])} | {s['fallbacks']} "
-            f"| {_fmt(s['solve_time_ms_median'])} | {_fmt(s['solve_time_ms_p95'])} |"
-        )
-    return "\n".join(lines)
-
-
-def _fmt(value: Any) -> str:
-    if value is None:
-        return "—"
-    if isinstance(value, float):
-        return f"{value:.3g}" if abs(value) < 1000 else f"{value:.0f}"
-    return str(value)
 
 
 def _unknown_flags(unknown: list[str], selected: str) -> str:
@@ -203,44 +191,82 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
-def _run(args: argparse.Namespace, owners: dict[str, list[str]]) -> int:
-    overrides = {
-        k: getattr(args, k)
-        for k in ("disturbance", "distribution", "magnitude", "heading")
-        if getattr(args, k) is not None
-    }
-    scenario = load_scenario(args.scenario)
-    if overrides:
-        scenario = scenario.with_overrides(**overrides)
+def seed_range(args: argparse.Namespace) -> list[int]:
+    """The seeds of the sweep: ``--seeds A..B`` (inclusive) or ``--seed S --episodes N``."""
+    if args.seeds is None:
+        check_int("episodes", args.episodes, 1)
+        return list(range(check_int("seed", args.seed, 0), args.seed + args.episodes))
+    if args.episodes != 1 or args.seed != 0:
+        raise ValueError("seeds: give either --seeds A..B or --seed/--episodes, not both")
+    return list(parse_int_range("seeds", args.seeds))
+
+
+def _plan(args: argparse.Namespace, owners: dict[str, list[str]]) -> tuple[list[EpisodeTask], dict[tuple, dict]]:
+    """The sweep's tasks, and per (controller, group) the controller built once here (to check its settings)."""
+    overrides = {k: getattr(args, k) for k in ("disturbance", "distribution", "magnitude", "heading")}
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    if args.max_steps is not None:
+        check_int("max_steps", args.max_steps, 1)
     given = {name: getattr(args, name) for name in owners if getattr(args, name) is not None}
     names = _controller_names(args.controller)
-    several = len(names) > 1
-    results = []
+    groups = [(text, expand_scenarios(text)) for text in dict.fromkeys(args.scenario)]
+    settings = {}
     for name in names:
         base, _ = split_name(name)
         cls = controller_class(base).settings_class
-        settings = {k: flags.finish_value(cls, k, v) for k, v in given.items() if base in owners[k]}
-        controller = make_controller(name, scenario, **settings)
-        result, episodes = evaluate(
-            controller,
-            scenario,
-            episodes=args.episodes,
-            seed=args.seed,
-            max_steps=args.max_steps,
-            show_progress=False if args.no_progress else None,
-        )
-        results.append(result)
-        if args.plot:
-            from swarm_env.evaluation.plots import plot_episode
+        settings[name] = {k: flags.finish_value(cls, k, v) for k, v in given.items() if base in owners[k]}
+    heads = {}
+    for name in names:
+        for group, scenarios in groups:
+            scenario = load_scenario(scenarios[0])
+            scenario = scenario.with_overrides(**overrides) if overrides else scenario
+            heads[name, group] = {"scenario": scenario, "controller": make_controller(name, scenario, **settings[name])}
+    tasks = grid(names, groups, seed_range(args), settings.__getitem__, overrides, args.max_steps)
+    return tasks, heads
 
-            path = args.plot if not several else args.plot.with_name(f"{args.plot.stem}_{base}{args.plot.suffix}")
-            plot_episode(episodes[0], scenario, path, title=f"{result['controller']} on {scenario.name}")
+
+def _run(args: argparse.Namespace, owners: dict[str, list[str]]) -> int:
+    if args.resume and args.results is None:
+        raise ValueError("resume: needs --results FILE.jsonl to resume from")
+    tasks, heads = _plan(args, owners)
+    lines = run_sweep(
+        tasks,
+        workers=args.workers,
+        backend="ray" if args.ray or args.ray_address else "process",
+        results=args.results,
+        resume=args.resume,
+        ray_address=args.ray_address,
+        show_progress=False if args.no_progress else None,
+    )
+    results = []
+    for (name, group), head in heads.items():
+        records = [line for line in lines if line["controller"] == name and line["group"] == group]
+        controller, scenario = head["controller"], head["scenario"]
+        results.append(
+            build_result(controller.name, group, describe_disturbance(scenario), controller.settings_dict, records)
+        )
+        if args.plot:
+            _plot(args.plot, len(heads) > 1, name, group, controller, tasks)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        payload: Any = results[0] if not several else {"schema": "swarm-eval-all/1", "results": results}
+        payload: Any = results[0] if len(results) == 1 else {"schema": SCHEMA_ALL, "results": results}
         args.json.write_text(json.dumps(payload, indent=2) + "\n")
     print(format_table(results))
     return 0
+
+
+def _plot(path: Path, several: bool, name: str, group: str, controller: Any, tasks: list[EpisodeTask]) -> None:
+    """Rerun the first episode of (controller, group) here (same seed, same bits) and draw it."""
+    from swarm_env.evaluation.plots import plot_episode
+
+    task = next(t for t in tasks if t.controller == name and t.group == group)
+    scenario = load_scenario(task.scenario)
+    scenario = scenario.with_overrides(**task.overrides) if task.overrides else scenario
+    episode = run_episode(controller, scenario, task.seed, max_steps=task.max_steps)
+    if several:
+        label = "".join(c if c.isalnum() else "_" for c in f"{split_name(name)[0]}_{group}").strip("_")
+        path = path.with_name(f"{path.stem}_{label}{path.suffix}")
+    plot_episode(episode, scenario, path, title=f"{controller.name} on {scenario.name}")
 
 
 if __name__ == "__main__":

@@ -8,7 +8,6 @@ disturbances and the collision check. The runner only measures: clearances with
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -16,11 +15,11 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from swarm_env.evaluation.controller import Controller, Plan
+from swarm_env.evaluation.report import build_result, round_or_none
 from swarm_env.geometry import face_normals, min_clearances, polytope_margin
 from swarm_env.parking_v0 import parallel_env
 from swarm_env.scenario import Scenario
-
-SCHEMA = "swarm-eval/1"
+from swarm_env.validation import check_int
 
 
 @dataclass
@@ -33,12 +32,6 @@ class Episode:
     last_plan: Plan | None = None
     tube_radius: float | None = None  # R_M, when the controller's plans carry one
     extras: dict[str, Any] = field(default_factory=dict)
-
-
-def _round(x: float | None, digits: int = 4) -> float | None:
-    if x is None or not math.isfinite(x):
-        return None
-    return round(float(x), digits)
 
 
 def constraint_violations(positions: np.ndarray, scenario: Scenario, faces: int) -> np.ndarray:
@@ -129,14 +122,14 @@ def run_episode(
     env.reset(seed=seed)
     controller.reset()
     meter = _Meter(scenario, getattr(getattr(controller, "settings", None), "faces", 8))
-    poses = env.state()
+    poses = env.poses
     trajectory = [poses]
     parked = np.zeros(scenario.n_robots, dtype=bool)
     while env.agents:
         actions = controller.act(poses)
         meter.plan(controller.last_plan, poses)
         _, _, _, _, infos = env.step(actions)
-        poses = env.state()
+        poses = env.poses
         trajectory.append(poses)
         meter.step(poses)
         parked = np.array([infos[a]["parked"] for a in controller.agents])
@@ -169,46 +162,22 @@ def _record(
         "parked_step": steps if all_parked else None,
         "final_distance": [round(float(d), 4) for d in final_distance],
         "collisions": meter.collisions,
-        "min_robot_clearance": _round(meter.min_robot),
-        "min_obstacle_clearance": _round(meter.min_obstacle),
+        "min_robot_clearance": round_or_none(meter.min_robot),
+        "min_obstacle_clearance": round_or_none(meter.min_obstacle),
         "fallbacks": stats.fallbacks,
-        "solve_time_ms": {k: _round(v, 3) for k, v in stats.solve_time_summary().items()},
+        "solve_time_ms": {k: round_or_none(v, 3) for k, v in stats.solve_time_summary().items()},
         "statuses": dict(stats.statuses),
-        "constraint_violation_rate": _round(meter.violations / max(meter.robot_steps, 1), 5),
+        "constraint_violation_rate": round_or_none(meter.violations / max(meter.robot_steps, 1), 5),
     }
     if stats.errors:
         record["errors"] = sorted(set(stats.errors))[:5]
+    record["step_solve_ms"] = [round(t, 4) for t in stats.solve_times_ms]
     tube_radius = _tube_radius(controller.last_plan)
     if tube_radius is not None:
-        record["tube_radius"] = _round(tube_radius)
+        record["tube_radius"] = round_or_none(tube_radius)
     if meter.references:
-        record["max_reference_error"] = _round(meter.max_reference_error)
+        record["max_reference_error"] = round_or_none(meter.max_reference_error)
     return record
-
-
-def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
-    """The ``summary`` block of the JSON: rates over episodes and pooled solve times."""
-    parked_steps = [r["parked_step"] for r in records if r["parked_step"] is not None]
-    medians = [r["solve_time_ms"]["median"] for r in records if r["solve_time_ms"]["median"] is not None]
-    p95s = [r["solve_time_ms"]["p95"] for r in records if r["solve_time_ms"]["p95"] is not None]
-    n = len(records)
-    return {
-        "episodes": n,
-        "success_rate": sum(r["success"] for r in records) / n,
-        "collision_rate": sum(r["collisions"] > 0 for r in records) / n,
-        "median_parked_step": float(np.median(parked_steps)) if parked_steps else None,
-        "solve_time_ms_median": _round(float(np.median(medians)), 3) if medians else None,
-        "solve_time_ms_p95": _round(float(np.max(p95s)), 3) if p95s else None,
-        "fallbacks": sum(r["fallbacks"] for r in records),
-        "min_robot_clearance": _min_or_none(r["min_robot_clearance"] for r in records),
-        "min_obstacle_clearance": _min_or_none(r["min_obstacle_clearance"] for r in records),
-        "constraint_violation_rate": _round(float(np.mean([r["constraint_violation_rate"] for r in records])), 5),
-    }
-
-
-def _min_or_none(values: Any) -> float | None:
-    present = [v for v in values if v is not None]
-    return min(present) if present else None
 
 
 def evaluate(
@@ -234,31 +203,31 @@ def evaluate(
     Returns:
         ``(result, episodes)``: the SPEC section 6 JSON as a dict and the full episodes.
     """
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ValueError(f"episodes: must be an integer >= 1, got {episodes!r}")
-    steps = scenario.max_steps if max_steps is None else max_steps
+    check_int("episodes", episodes, 1)
+    steps = scenario.max_steps if max_steps is None else check_int("max_steps", max_steps, 1)
     bar = tqdm(
-        total=episodes * steps,
+        total=episodes,
         desc=label or f"{controller.name} on {scenario.name}",
-        unit="step",
+        unit="episode",
         disable=False if show_progress else None if show_progress is None else True,
         leave=False,
     )
     runs = []
     with bar:
         for e in range(episodes):
-            done_before = bar.n
-            runs.append(run_episode(controller, scenario, seed + e, max_steps=steps, progress=bar))
-            bar.update(done_before + steps - bar.n)  # an episode that parks early fills its share
-    records = [r.record for r in runs]
-    d = scenario.disturbance
-    result = {
-        "schema": SCHEMA,
-        "controller": controller.name,
-        "scenario": scenario.name,
-        "disturbance": {"kind": d.kind, "distribution": d.distribution, "magnitude": d.magnitude, "heading": d.heading},
-        "settings": controller.settings_dict,
-        "episodes": records,
-        "summary": summarize(records),
-    }
+            runs.append(run_episode(controller, scenario, seed + e, max_steps=steps))
+            bar.update(1)
+    result = build_result(
+        controller.name,
+        scenario.name,
+        describe_disturbance(scenario),
+        controller.settings_dict,
+        [r.record for r in runs],
+    )
     return result, runs
+
+
+def describe_disturbance(scenario: Scenario) -> dict[str, Any]:
+    """The ``disturbance`` block of the JSON."""
+    d = scenario.disturbance
+    return {"kind": d.kind, "distribution": d.distribution, "magnitude": d.magnitude, "heading": d.heading}

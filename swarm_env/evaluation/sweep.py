@@ -1,0 +1,253 @@
+"""Sweeps: the grid controllers x scenarios x seeds, run serially, in a process pool or on Ray (SPEC 9).
+
+Each episode is one :class:`EpisodeTask`, a small picklable description that any worker turns
+into the same record: the scenario is loaded from its name, the controller built from its name
+and settings, and the env seeded with the task's seed, so an episode's outcome does not depend
+on the backend or on how many workers there are. Finished episodes are appended, one JSON line
+each, to the results file as they end; ``resume`` skips the tasks the file already holds. The
+report is computed from those lines (:mod:`swarm_env.evaluation.report`).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tqdm.auto import tqdm
+
+from swarm_env.evaluation.registry import make_controller
+from swarm_env.evaluation.runner import run_episode
+from swarm_env.scenario import load_scenario
+
+LINE_SCHEMA = "swarm-eval-episode/1"
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    """One episode of a sweep: what to run, fully determined by plain data.
+
+    Attributes:
+        controller: controller name as given (``"nominal"``, ``"ppo:PATH"``).
+        scenario: scenario name as loaded (built-in, path, or one ``random:...`` name).
+        group: the scenario argument this task came from (a range such as ``seed=0..99``
+            expands to many scenarios of one group; the report has a row per group).
+        seed: seed of the env's disturbance generator.
+        settings: controller settings given on top of the scenario's ``[controllers.*]``.
+        overrides: disturbance overrides (``disturbance``, ``magnitude``, ...).
+        max_steps: episode cap (``None``: the scenario's).
+    """
+
+    controller: str
+    scenario: str
+    group: str
+    seed: int
+    settings: dict[str, Any] = field(default_factory=dict)
+    overrides: dict[str, Any] = field(default_factory=dict)
+    max_steps: int | None = None
+
+    @property
+    def key(self) -> str:
+        """Identity of the episode in a results file (the group is a label, not part of it)."""
+        return json.dumps(
+            [self.controller, self.scenario, self.seed, self.settings, self.overrides, self.max_steps],
+            sort_keys=True,
+            default=_jsonable,
+        )
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return list(value)
+    raise TypeError(f"not JSON data: {value!r}")
+
+
+def grid(
+    controllers: Iterable[str],
+    scenarios: Iterable[tuple[str, list[str]]],
+    seeds: Iterable[int],
+    settings_for: Callable[[str], dict[str, Any]],
+    overrides: dict[str, Any],
+    max_steps: int | None,
+) -> list[EpisodeTask]:
+    """Every (controller, scenario, seed) task, controller-major, in a stable order.
+
+    Args:
+        controllers: controller names.
+        scenarios: ``(group, scenario names)`` pairs (a group is what the user wrote).
+        seeds: env seeds.
+        settings_for: the settings each controller receives.
+        overrides: disturbance overrides for every scenario.
+        max_steps: episode cap.
+    """
+    scenarios, seeds = list(scenarios), list(seeds)
+    return [
+        EpisodeTask(name, scenario, group, seed, settings_for(name), dict(overrides), max_steps)
+        for name in controllers
+        for group, names in scenarios
+        for scenario in names
+        for seed in seeds
+    ]
+
+
+_WORKER_CACHE: dict[str, Any] = {}
+
+
+def run_task(task: EpisodeTask) -> dict[str, Any]:
+    """Run one task and return its results line (the episode record plus the task's identity).
+
+    The controller is built once per worker for consecutive tasks of the same controller,
+    scenario and settings; :func:`~swarm_env.evaluation.runner.run_episode` resets it, so an
+    episode never sees the previous one.
+    """
+    build_key = json.dumps([task.controller, task.scenario, task.settings, task.overrides], default=_jsonable)
+    if _WORKER_CACHE.get("key") != build_key:
+        scenario = load_scenario(task.scenario)
+        if task.overrides:
+            scenario = scenario.with_overrides(**task.overrides)
+        controller = make_controller(task.controller, scenario, **task.settings)
+        _WORKER_CACHE.update(key=build_key, scenario=scenario, controller=controller)
+    episode = run_episode(_WORKER_CACHE["controller"], _WORKER_CACHE["scenario"], task.seed, max_steps=task.max_steps)
+    return {"schema": LINE_SCHEMA, "key": task.key, **asdict(task), **episode.record}
+
+
+def read_lines(path: Path) -> list[dict[str, Any]]:
+    """The complete lines of a results file; an unterminated last line (a killed writer) is cut off.
+
+    Raises:
+        ValueError: a complete line that is not a swarm-eval-episode/1 JSON object.
+    """
+    if not path.exists():
+        return []
+    if path.is_dir():
+        raise ValueError(f"results: {str(path)!r} is a directory, expected a .jsonl file")
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        cut = data.rfind(b"\n") + 1
+        with path.open("r+b") as handle:  # drop the torn line so appends start on a fresh one
+            handle.truncate(cut)
+        data = data[:cut]
+    lines = []
+    for number, text in enumerate(data.decode().splitlines(), start=1):
+        try:
+            line = json.loads(text)
+        except json.JSONDecodeError as err:
+            raise ValueError(f"results: {path}:{number}: not a JSON line ({err.msg})") from None
+        if not isinstance(line, dict) or line.get("schema") != LINE_SCHEMA:
+            raise ValueError(f"results: {path}:{number}: expected a {LINE_SCHEMA} line")
+        lines.append(line)
+    return lines
+
+
+def _serial(tasks: list[EpisodeTask], workers: int) -> Iterator[dict[str, Any]]:
+    for task in tasks:
+        yield run_task(task)
+
+
+def _process_pool(tasks: list[EpisodeTask], workers: int) -> Iterator[dict[str, Any]]:
+    # spawn: workers start clean (no inherited threads or solver state), on every platform alike
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        pending = {pool.submit(run_task, task) for task in tasks}
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                yield future.result()
+
+
+def _ray(tasks: list[EpisodeTask], workers: int, address: str | None) -> Iterator[dict[str, Any]]:
+    try:
+        import ray
+    except ModuleNotFoundError:
+        raise ValueError("ray: not installed; pip install -e '.[cluster]'") from None
+    if address:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    else:
+        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    try:
+        remote = ray.remote(num_cpus=1)(run_task)
+        pending = [remote.remote(task) for task in tasks]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield from ray.get(done)
+    finally:
+        ray.shutdown()
+
+
+def default_workers() -> int:
+    """The number of cores this process may use."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def run_sweep(
+    tasks: list[EpisodeTask],
+    workers: int | None = None,
+    backend: str = "process",
+    results: Path | None = None,
+    resume: bool = False,
+    ray_address: str | None = None,
+    show_progress: bool | None = None,
+) -> list[dict[str, Any]]:
+    """Run ``tasks`` and return one line per task, in the order of ``tasks``.
+
+    Args:
+        tasks: the episodes (see :func:`grid`).
+        workers: processes (default: every core); 1 runs in this process.
+        backend: ``"process"`` (a local process pool) or ``"ray"`` (local Ray, or the cluster
+            at ``ray_address``).
+        results: a ``.jsonl`` file; each finished episode is appended as it ends.
+        resume: skip the tasks ``results`` already holds (and use its lines for them).
+        ray_address: address of a running Ray cluster.
+        show_progress: ``None``: a bar with ETA on a terminal only.
+
+    Raises:
+        ValueError: a results file that exists without ``resume`` and holds lines of these
+            tasks, a bad worker count or backend, or a worker that could not build its task.
+    """
+    workers = default_workers() if workers is None else workers
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers: expected an integer >= 1, got {workers!r}")
+    if backend not in ("process", "ray"):
+        raise ValueError(f"backend: expected 'process' or 'ray', got {backend!r}")
+    done = {line["key"]: line for line in (read_lines(results) if results is not None else [])}
+    wanted = {task.key for task in tasks}
+    if done.keys() & wanted and not resume:
+        raise ValueError(f"results: {results} already holds episodes of this sweep; pass --resume to continue it")
+    todo = [task for task in tasks if task.key not in done]
+    if backend == "ray":
+        stream = _ray(todo, workers, ray_address)
+    else:
+        stream = (_serial if workers == 1 or len(todo) <= 1 else _process_pool)(todo, workers)
+    _drain(stream, todo, done, results, show_progress)
+    return [done[task.key] for task in tasks]
+
+
+def _drain(
+    stream: Iterator[dict[str, Any]],
+    todo: list[EpisodeTask],
+    done: dict[str, dict[str, Any]],
+    results: Path | None,
+    show_progress: bool | None,
+) -> None:
+    """Collect finished lines, appending each to ``results`` as it arrives."""
+    handle = None
+    if results is not None:
+        results.parent.mkdir(parents=True, exist_ok=True)
+        handle = results.open("a")
+    bar = tqdm(total=len(todo), unit="episode", disable=None if show_progress is None else not show_progress)
+    try:
+        for line in stream:
+            done[line["key"]] = line
+            if handle is not None:
+                handle.write(json.dumps(line) + "\n")
+                handle.flush()
+            bar.update(1)
+    finally:
+        bar.close()
+        if handle is not None:
+            handle.close()
