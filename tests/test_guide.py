@@ -87,15 +87,21 @@ _GUIDES: dict[str, GeodesicGuide] = {}
 
 def test_penalty_grows_with_depth_inside_obstacle_and_outside_grid(single_disc):
     _, guide = single_disc
-    # From the disc's rim (radius 0.4) towards its centre, on the side facing the goal.
+    # From the disc's rim (radius 0.4) towards its centre, on the side facing the goal: the value
+    # is the field extended at unit cost per metre from the rim plus `penalty` per metre of depth,
+    # so value - penalty * depth changes by at most the 16-connected grid's 1.027 per metre.
     depths = np.linspace(0.0, 0.35, 8)
     inside = np.stack([0.4 - depths, np.zeros_like(depths)], axis=-1)
     values = guide.distance(inside[None])[0]
     assert np.all(np.isfinite(values))
-    assert np.all(np.diff(values[1:]) > 0.5 * guide.penalty * np.diff(depths[1:]))
-    far = np.array([[[3.0, 0.0], [4.0, 0.0], [6.0, 0.0]]])
+    field = np.diff(values - guide.penalty * depths)
+    assert np.all(np.abs(field) <= 1.03 * np.diff(depths) + 0.5 * guide.resolution)
+    # Outside the grid the point is clamped to the edge node on its ray and pays exactly `penalty`
+    # per metre beyond it.
+    edge = guide.origin[0] + guide.resolution * (guide.shape[1] - 1)
+    far = np.array([[[edge, 0.0], [edge + 1.0, 0.0], [edge + 2.5, 0.0]]])
     outside = guide.distance(far)[0]
-    assert np.all(np.isfinite(outside)) and np.all(np.diff(outside) > guide.penalty * 0.9)
+    np.testing.assert_allclose(outside - outside[0], guide.penalty * np.array([0.0, 1.0, 2.5]), rtol=1e-12)
 
 
 def test_carrot_in_line_of_sight_is_exact(single_disc):

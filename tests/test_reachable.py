@@ -145,9 +145,14 @@ def test_any_motion_set_works_and_stays_inside():
     scenario = _three_motion_scenario()
     system = SwitchedAffine.from_robot(scenario.robot, scenario.dt)
     result = reachable_set(scenario, 0.0034)
-    assert 0.0 < result.radius < 2.0
     visited = _simulate(system, 0.0034, 800, np.random.default_rng(4))
     assert np.all(result.contains(visited))
+    assert np.linalg.norm(visited, axis=-1).max() <= result.radius
+    # R_M is a tight outer bound for this motion set too: states truly reached by an adversarial
+    # search lie inside it and come within 10 % of it.
+    cloud = _adversarial_cloud(system, 0.0034, 0.004, 500)
+    assert np.all(result.contains(cloud))
+    assert 0.9 * result.radius <= np.linalg.norm(cloud, axis=1).max() <= result.radius
     assert result is not reachable_set(THESIS, 0.0034)
 
 

@@ -437,3 +437,23 @@ def test_one_robot_two_steps_worked_out_by_hand():
     # Without the obstacle the chance margin is gone and (1, 1) wins: 0.98^2 + 0.96^2 + 2 (1e-4 + 2e-4).
     plan = StochasticMPC(_spin_and_straight(obstacle=False), horizon=2, variance=[0.0, 1e-4]).plan(pose)
     assert plan.motions.tolist() == [[1, 1]] and plan.cost == pytest.approx(1.882 + 6e-4, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    "motions", [[[1.0, -1.0], [-0.7, -1.0]], [[1.0, -1.0], [-0.7, -1.0], [0.4, 1.0]]], ids=["M=2", "M=3"]
+)
+def test_rotated_sequence_table_equals_exact_stepping_of_every_sequence(motions):
+    # The engine steps eq. (8) once at heading 0 and rotates the table to each robot's pose;
+    # stepping every sequence from every pose with swarm_env.dynamics.step must give the same.
+    raw = THESIS.to_dict()
+    raw["robot"]["motions"] = motions
+    sc = scenario_from_dict(raw, source="test")
+    ctrl = NominalMPC(sc, horizon=4)
+    poses = np.array([[0.3, -0.2, 2.5], [-1.0, 0.7, -0.4], [1.1, 1.2, 0.0]])
+    got = ctrl.predict(poses)  # (N, S, N_p, 2)
+    assert got.shape == (3, len(motions) ** 4, 4, 2)
+    p = np.broadcast_to(poses[:, None], (3, len(ctrl.sequences), 3)).copy()
+    for k in range(4):
+        m = ctrl.sequences[:, k]
+        p = step(p, sc.robot.v[m], sc.robot.omega[m], sc.dt)
+        np.testing.assert_allclose(got[:, :, k], p[..., :2], atol=1e-12)
