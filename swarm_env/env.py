@@ -19,8 +19,9 @@ from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils import wrappers
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
-from swarm_env.batched import BatchedParking, resolve
+from swarm_env.batched import BatchedParking
 from swarm_env.scenario import Scenario
+from swarm_env.task import ObservationBounds, observation_space, observation_table, resolve, state_space, state_table
 
 RENDER_MODES = ("human", "rgb_array")
 _INTEGER_TYPES = (int, np.integer)
@@ -45,36 +46,35 @@ class ParkingEnv(ParallelEnv):
     ## Action space
 
     ``Discrete(M)`` per robot, ``M = scenario.robot.n_motions`` (2 for the thesis robot): the
-    index of the motion applied for one step. Actions go in a dict ``{agent: int}`` holding
+    index of the motion applied for one step. Actions go in a dict ``{{agent: int}}`` holding
     exactly the live agents; anything else (missing or unknown agent, non-integer, out of
     range) raises ``ValueError`` naming the agent and the value.
 
     ## Observation space
 
-    ``Box(-inf, inf, (5 + 4 * (n_neighbors + n_obstacles_observed),), float32)`` per robot,
+    ``Box(low, high, (5 + 4 * (n_neighbors + n_obstacles_observed),), float32)`` per robot,
     29 entries with the defaults ``n_neighbors = n_obstacles_observed = 3``. Positions are in
     the robot frame: ``x`` along the heading, ``y`` to its left, in metres. Slots list the
     nearest entities first (smallest clearance); when fewer exist, the remaining slots are
     zero, presence flag included. ``R`` is ``R_rob``, ``D = 4 * n_neighbors``.
 
-    | index | meaning | range |
-    |---|---|---|
-    | 0 | ``cos(theta)`` of the robot's heading | [-1, 1] |
-    | 1 | ``sin(theta)`` | [-1, 1] |
-    | 2 | goal ``x`` in the robot frame (m) | (-inf, inf) |
-    | 3 | goal ``y`` in the robot frame (m) | (-inf, inf) |
-    | 4 | distance to the goal ``|p - goal|`` (m) | [0, inf) |
-    | 5 + 4j | neighbour ``j`` (``j = 0 .. n_neighbors - 1``): ``x`` in the robot frame (m) | (-inf, inf) |
-    | 6 + 4j | neighbour ``j``: ``y`` in the robot frame (m) | (-inf, inf) |
-    | 7 + 4j | neighbour ``j``: clearance ``|p_i - p_j| - 2 R`` (m), negative = collision | [-2R, inf) |
-    | 8 + 4j | neighbour ``j`` present (1) or padding (0) | {0, 1} |
-    | 5 + D + 4k | obstacle ``k`` (``k < n_obstacles_observed``): centre ``x``, robot frame (m) | (-inf, inf) |
-    | 6 + D + 4k | obstacle ``k``: centre ``y`` in the robot frame (m) | (-inf, inf) |
-    | 7 + D + 4k | obstacle ``k``: clearance ``|p - c| - R_obs - R`` (m), negative = collision | [-R_obs - R, inf) |
-    | 8 + D + 4k | obstacle ``k`` present (1) or padding (0) | {0, 1} |
+    {observation_table}
 
-    ``state()`` returns the ``(N, 3)`` float64 poses ``(x, y, theta)`` (world frame, headings
-    wrapped to ``[-pi, pi)`` after every step), the input of the MPC baselines.
+    Every bound is finite and holds: a robot starts in the scenario's arena (grown to hold
+    every start, goal and obstacle) and moves at most ``s`` per step (``|v| T`` plus the
+    disturbance bound; a gaussian disturbance counted at 12 standard deviations), so it stays
+    in the arena grown by ``max_steps * s``; ``L`` is the diagonal of that box, and
+    ``[x_lo, x_hi] x [y_lo, y_hi]`` the box (:class:`swarm_env.task.ObservationBounds`).
+
+    ## Global state
+
+    ``state()`` returns ``Box(low, high, (6 N,), float32)`` (``state_space``), the input of
+    a centralised critic (MAPPO); robot ``i`` holds entries ``6i .. 6i + 5``, world frame:
+
+    {state_table}
+
+    The controllers read ``env.poses`` instead: the ``(N, 3)`` float64 poses ``(x, y,
+    theta)`` (world frame, headings wrapped to ``[-pi, pi)`` after every step).
 
     ## Rewards
 
@@ -110,7 +110,8 @@ class ParkingEnv(ParallelEnv):
     - truncated after ``max_steps`` steps (default ``scenario.max_steps``; 1500 for thesis).
 
     After the end ``agents`` is empty; call ``reset()``. ``infos[agent]`` is
-    ``{"pose": (3,), "goal": (2,), "distance": float, "parked": bool, "collided": bool}``.
+    ``{{"pose": (3,), "goal": (2,), "distance": float, "parked": bool, "collided": bool}}``,
+    the arrays fresh and writable at every step.
 
     ## Arguments
 
@@ -120,6 +121,7 @@ class ParkingEnv(ParallelEnv):
       :class:`~swarm_env.scenario.Scenario`.
     - ``render_mode``: ``None``, ``"rgb_array"`` (``render()`` returns an ``(H, W, 3)`` uint8
       frame) or ``"human"`` (a matplotlib window; off-screen with a warning when headless).
+      ``render(mode)`` (RLlib's call) ignores ``mode``: the mode is fixed at construction.
     - ``max_steps`` (alias ``max_cycles``, PettingZoo's name; not both), ``dt``,
       ``goal_tolerance``: override the scenario's values.
     - ``disturbance`` (a kind ``"none" | "multiplicative" | "additive"``, a dict or a
@@ -155,18 +157,25 @@ class ParkingEnv(ParallelEnv):
         self._agent_set = frozenset(self.possible_agents)
         self._n_motions = resolved.robot.n_motions
         self._action_space = spaces.Discrete(self._n_motions)
-        self._observation_space = spaces.Box(-np.inf, np.inf, (settings.obs_dim,), np.float32)
         self.action_spaces = dict.fromkeys(self.possible_agents, self._action_space)
-        self.observation_spaces = dict.fromkeys(self.possible_agents, self._observation_space)
-        self.state_space = spaces.Box(-np.inf, np.inf, (n, 3), np.float64)
-        goals = resolved.goals.copy()
-        goals.setflags(write=False)
-        self._goals = list(goals)
+        self._build_spaces()
+        self._goals = resolved.goals.copy()
         self._trail: list[np.ndarray] = []
         self._canvas: Any = None
         self._window: Any = None
 
     # -- spaces ---------------------------------------------------------------------------
+    def _build_spaces(self) -> None:
+        """Observation and state spaces; their bounds depend on ``max_steps`` (see the docstring)."""
+        self._observation_space = observation_space(self.scenario, self.settings)
+        self.observation_spaces = dict.fromkeys(self.possible_agents, self._observation_space)
+        self.state_space = state_space(self.scenario)
+
+    @property
+    def observation_bounds(self) -> ObservationBounds:
+        """The box the robots stay in, from which the observation and state bounds come."""
+        return ObservationBounds.of(self.scenario)
+
     def observation_space(self, agent: str) -> spaces.Box:
         """The observation space of ``agent`` (the same object on every call)."""
         self._check_agent(agent)
@@ -190,7 +199,8 @@ class ParkingEnv(ParallelEnv):
     @max_steps.setter
     def max_steps(self, value: int) -> None:
         self._sim.max_steps = value
-        self.scenario = self.scenario.with_overrides(max_steps=int(value))
+        self.scenario = self._sim.scenario
+        self._build_spaces()
 
     @property
     def max_cycles(self) -> int:
@@ -272,7 +282,7 @@ class ParkingEnv(ParallelEnv):
         rows = zip(
             self.possible_agents,
             poses,
-            self._goals,
+            self._goals.copy(),  # fresh rows: writable, and a caller's edit stays its own
             info["distance"][0].tolist(),
             info["parked"][0].tolist(),
             info["collided"][0].tolist(),
@@ -310,11 +320,20 @@ class ParkingEnv(ParallelEnv):
         return motions
 
     def state(self) -> np.ndarray:
-        """``(N, 3)`` float64 copy of the poses ``(x, y, theta)``."""
+        """Global state ``(6 N,)`` float32 inside :attr:`state_space` (layout in the class docstring)."""
+        return self._sim.task.state(self._sim.poses)[0]
+
+    @property
+    def poses(self) -> np.ndarray:
+        """``(N, 3)`` float64 copy of the poses ``(x, y, theta)``, the controllers' input."""
         return self._sim.poses[0].copy()
 
-    def render(self) -> np.ndarray | None:
-        """Draw the scene: an ``(H, W, 3)`` uint8 frame (``rgb_array``), a window (``human``), or nothing."""
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        """Draw the scene: an ``(H, W, 3)`` uint8 frame (``rgb_array``), a window (``human``), or nothing.
+
+        Args:
+            mode: ignored (RLlib passes one); the mode is the ``render_mode`` of the constructor.
+        """
         if self.render_mode is None:
             gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
@@ -342,6 +361,13 @@ class ParkingEnv(ParallelEnv):
             self._window.close()
             self._window = None
         self._canvas = None
+
+
+# The documentation page's tables come from the field tuples of swarm_env.task, the same
+# description the observation and its bounds are built from.
+ParkingEnv.__doc__ = ParkingEnv.__doc__.format(
+    observation_table=observation_table().replace("\n", "\n    "), state_table=state_table().replace("\n", "\n    ")
+)
 
 
 def parallel_env(scenario: str | Scenario = "thesis", render_mode: str | None = None, **overrides: Any) -> ParkingEnv:

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from swarm_env import parking_v0
-from swarm_env.batched import EPISODES_INNER, NOISE_BLOCK, BatchedParking, Task, _all_last, _any_last, _min_last
+from swarm_env.batched import NOISE_BLOCK, BatchedParking
 from swarm_env.geometry import obstacle_clearances, robot_clearances
 from swarm_env.scenario import load_scenario, scenario_from_dict
+from swarm_env.task import EPISODES_INNER, Task, _all_last, _any_last, _min_last
 
 CASES = [
     ("thesis", {"disturbance": "multiplicative", "distribution": "gaussian", "max_steps": NOISE_BLOCK + 7}),
@@ -62,7 +63,7 @@ def test_batched_is_bit_identical_to_parallel_env_across_auto_resets(
                 np.testing.assert_array_equal(infos["final_obs"][b], env_obs)
                 env_obs = np.stack(list(env.reset()[0].values()))  # no seed: the generator goes on
             np.testing.assert_array_equal(obs[b], env_obs)
-            np.testing.assert_array_equal(sim.poses[b], env.state())
+            np.testing.assert_array_equal(sim.poses[b], env.poses)
     assert ends >= n_envs  # every slot has ended at least one episode
 
 

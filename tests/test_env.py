@@ -76,10 +76,10 @@ def _trajectory(seed: int, kind: str, n_steps: int = 1000) -> tuple[np.ndarray, 
     )
     obs, _ = env.reset(seed=seed)
     rng = np.random.default_rng(123)
-    poses, observations, rewards = [env.state()], [np.stack(list(obs.values()))], []
+    poses, observations, rewards = [env.poses], [np.stack(list(obs.values()))], []
     for _ in range(n_steps):
         obs, rew, _, _, _ = env.step(_random_actions(env, rng))
-        poses.append(env.state())
+        poses.append(env.poses)
         observations.append(np.stack(list(obs.values())))
         rewards.append(list(rew.values()))
     assert not env.agents  # truncated exactly at max_steps
@@ -100,13 +100,13 @@ def test_reset_without_seed_continues_the_generator() -> None:
     env = parking_v0.parallel_env("thesis", disturbance="additive", distribution="gaussian")
     env.reset(seed=3)
     env.step(dict.fromkeys(env.agents, 1))
-    first = env.state()
+    first = env.poses
     env.reset()
     env.step(dict.fromkeys(env.agents, 1))
-    assert not np.array_equal(first, env.state())
+    assert not np.array_equal(first, env.poses)
     env.reset(seed=3)
     env.step(dict.fromkeys(env.agents, 1))
-    np.testing.assert_array_equal(first, env.state())
+    np.testing.assert_array_equal(first, env.poses)
 
 
 def test_spaces_agents_and_state() -> None:
@@ -118,11 +118,11 @@ def test_spaces_agents_and_state() -> None:
     assert env.observation_space("robot_0").dtype == np.float32
     obs, infos = env.reset(seed=0)
     assert env.agents == env.possible_agents
-    state = env.state()
+    state = env.poses
     assert state.shape == (3, 3) and state.dtype == np.float64
     np.testing.assert_array_equal(state, env.scenario.starts)
     state[:] = 99.0  # a copy: the env is untouched
-    np.testing.assert_array_equal(env.state(), env.scenario.starts)
+    np.testing.assert_array_equal(env.poses, env.scenario.starts)
     for agent in env.agents:
         assert env.observation_space(agent).contains(obs[agent])
         info = infos[agent]
@@ -138,7 +138,7 @@ def test_motion_table_drives_the_env() -> None:
     env = parking_v0.parallel_env("thesis")
     env.reset(seed=0)
     env.step({"robot_0": 0, "robot_1": 1, "robot_2": 1})
-    state = env.state()
+    state = env.poses
     starts = env.scenario.starts
     # Motion 0 spins on the spot: dtheta = T * (-2 v_max / d_iw) = -0.1 * 0.4 / 0.105.
     np.testing.assert_array_equal(state[0, :2], starts[0, :2])

@@ -115,7 +115,7 @@ def test_controller_plans_one_motion_per_robot_from_the_env_observation(trained)
 
     env = parallel_env("thesis")
     obs, _ = env.reset(seed=0)
-    np.testing.assert_array_equal(controller.observations(env.state()), np.stack([obs[a] for a in env.agents]))
+    np.testing.assert_array_equal(controller.observations(env.poses), np.stack([obs[a] for a in env.agents]))
     actions, _ = controller.model.predict(controller.observations(scenario.starts), deterministic=True)
     np.testing.assert_array_equal(plan.motions[:, 0], actions)
 

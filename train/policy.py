@@ -1,6 +1,6 @@
 """The trained PPO policy behind the common controller interface (``swarm-eval --controller ppo:PATH``).
 
-Every robot builds its observation with the task's own code (:class:`swarm_env.batched.Task`,
+Every robot builds its observation with the task's own code (:class:`swarm_env.task.Task`,
 the observation of the env and of the batched simulator) and the shared policy maps the
 stacked ``(N, obs_dim)`` batch to one motion per robot. A reactive policy has no horizon:
 the plan is the first motion of each robot, ``modes`` ``(N, 1)``, like the tube and greedy.
@@ -20,9 +20,9 @@ from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-from swarm_env.batched import Task, TaskSettings
 from swarm_env.evaluation.controller import Controller, Plan, build_settings
 from swarm_env.scenario import Scenario
+from swarm_env.task import Task, TaskSettings
 from swarm_env.validation import check_bool
 
 #: TaskSettings fields that shape the observation (the others only shape the reward).
