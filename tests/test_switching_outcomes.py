@@ -21,6 +21,9 @@ from swarm_env.scenario import Scenario, load_scenario, random_scenario
 
 THESIS = load_scenario("thesis")
 
+# Every test here runs full closed-loop episodes (seconds to a minute each).
+pytestmark = pytest.mark.slow
+
 
 def run(ctrl: SwitchingMPC, sc: Scenario, seed: int = 0, max_steps: int | None = None) -> SimpleNamespace:
     """One evaluated episode, with the record's fields as attributes."""

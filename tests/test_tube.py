@@ -123,6 +123,7 @@ def _closed_loop_errors(controller, scenario, seed: int, steps: int, adversarial
     return max(worst, float(np.linalg.norm(poses[:, :2] - controller._reference, axis=1).max()))
 
 
+@pytest.mark.slow
 def test_robots_stay_in_their_tubes_under_bounded_additive_disturbance():
     # D_d = 0.034 m/s * 0.1 s = 0.0034, D_p = 0.0034: D_p + D_d = D_M = 0.0068.
     scenario = THESIS.with_overrides(disturbance={"kind": "additive", "distribution": "bounded", "magnitude": 0.034})
@@ -135,6 +136,7 @@ def test_robots_stay_in_their_tubes_under_bounded_additive_disturbance():
         assert controller.stats.fallbacks == 0
 
 
+@pytest.mark.slow
 def test_thesis_tube_experiment_parks_all_robots_without_collision(thesis_tube):
     """Seed figure 6: no disturbance, D_p = 0.4 T a_1, robots inside their tubes."""
     record = run_episode(thesis_tube, THESIS, seed=0).record
