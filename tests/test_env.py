@@ -12,11 +12,14 @@ matplotlib.use("Agg")
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
 from pettingzoo.test import max_cycles_test, parallel_api_test, parallel_seed_test, render_test  # noqa: E402
 
 from swarm_env import parking_v0  # noqa: E402
 from swarm_env.dynamics import step as exact_step  # noqa: E402
-from swarm_env.scenario import load_scenario, scenario_from_dict  # noqa: E402
+from swarm_env.scenario import builtin_scenarios, load_scenario, scenario_from_dict  # noqa: E402
+from swarm_env.task import NEIGHBOR_FIELDS, OBSTACLE_FIELDS, OWN_FIELDS, STATE_FIELDS  # noqa: E402
 
 DISTURBANCES = [
     {"disturbance": "none"},
@@ -370,3 +373,114 @@ def test_rgb_array_render_and_none_mode() -> None:
     quiet.reset(seed=0)
     with pytest.warns(UserWarning, match="without a render_mode"):
         assert quiet.render() is None
+
+
+def test_state_is_the_flat_float32_global_state_and_poses_the_float64_poses() -> None:
+    env = parking_v0.parallel_env("thesis")
+    env.reset(seed=0)
+    state = env.state()
+    assert state.shape == (18,) == env.state_space.shape and state.dtype == np.float32
+    assert env.state_space.contains(state)
+    # Robot 0 starts at (-1.6, -1.6) heading 0, goal (1.2, 1.3); robot 2 at (-1.6, -0.4), goal (1.2, -0.8).
+    np.testing.assert_array_equal(state[:6], np.float32([1.0, 0.0, -1.6, -1.6, 1.2, 1.3]))
+    np.testing.assert_array_equal(state[12:], np.float32([1.0, 0.0, -1.6, -0.4, 1.2, -0.8]))
+    env.step({"robot_0": 0, "robot_1": 1, "robot_2": 1})
+    poses = env.poses
+    assert poses.shape == (3, 3) and poses.dtype == np.float64
+    state = env.state()
+    np.testing.assert_allclose(state.reshape(3, 6)[:, 0], np.cos(poses[:, 2]), atol=1e-7)
+    np.testing.assert_allclose(state.reshape(3, 6)[:, 1], np.sin(poses[:, 2]), atol=1e-7)
+    np.testing.assert_array_equal(state.reshape(3, 6)[:, 2:4], poses[:, :2].astype(np.float32))
+    poses[:] = 99.0  # a copy: the env is untouched
+    assert not np.any(env.poses == 99.0)
+
+
+def test_bounds_of_the_thesis_scenario_by_hand() -> None:
+    env = parking_v0.parallel_env("thesis", max_steps=10)
+    # Arena (-2.1, 1.7, -2.1, 1.9); 10 steps of at most |v| T = 0.017 m: margin 0.17 m, plus
+    # 1 mm and 0.1 % of the grown extent (4.0 + 0.34 m): 0.17534 m on every side.
+    grow = 0.17 + 1e-3 + 1e-3 * 4.34
+    bounds = env.observation_bounds
+    np.testing.assert_allclose(
+        [bounds.x_lo, bounds.x_hi, bounds.y_lo, bounds.y_hi], [-2.1 - grow, 1.7 + grow, -2.1 - grow, 1.9 + grow]
+    )
+    big = math.hypot(3.8 + 2 * grow, 4.0 + 2 * grow)
+    space = env.observation_space("robot_0")
+    np.testing.assert_allclose(space.high[[2, 3, 4, 5, 7]], big, rtol=1e-6)
+    np.testing.assert_allclose(space.low[[0, 1, 2, 4, 7, 8, 23]], [-1, -1, -big, 0, -0.11, 0, -0.205], rtol=1e-6)
+    assert space.high[8] == 1.0 and np.isfinite(space.low).all() and np.isfinite(space.high).all()
+    np.testing.assert_allclose(env.state_space.low[:6], [-1, -1, -2.1 - grow, -2.1 - grow, -2.1 - grow, -2.1 - grow])
+    # The bounds follow max_steps, which PettingZoo may set after construction.
+    env.max_cycles = 20
+    assert env.observation_space("robot_0").high[2] > big + 0.3
+
+
+def _rollout_inside_bounds(env, seed: int, steps: int) -> None:
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    space = env.observation_space("robot_0")
+    for _ in range(steps):
+        for agent, o in obs.items():
+            assert space.contains(o), (agent, o[(o < space.low) | (o > space.high)])
+        assert env.state_space.contains(env.state())
+        if not env.agents:
+            break
+        obs, _, _, _, _ = env.step(_random_actions(env, rng))
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    n=st.integers(1, 5),
+    obstacles=st.integers(0, 4),
+    seed=st.integers(0, 10_000),
+    disturbance=st.sampled_from(DISTURBANCES),
+    magnitude=st.floats(0.0, 1.5),
+    max_steps=st.integers(1, 60),
+)
+def test_observations_and_state_stay_inside_their_bounds_on_random_layouts(
+    n: int, obstacles: int, seed: int, disturbance: dict, magnitude: float, max_steps: int
+) -> None:
+    # Short episodes keep the margin small (max_steps * step reach), so a bound that forgot
+    # a term would be crossed; "continue" keeps robots moving through collisions.
+    env = parking_v0.parallel_env(
+        f"random:N={n},obstacles={obstacles},seed={seed}",
+        collision="continue",
+        max_steps=max_steps,
+        magnitude=magnitude,
+        **disturbance,
+    )
+    _rollout_inside_bounds(env, seed, max_steps + 1)
+
+
+@pytest.mark.parametrize("name", builtin_scenarios())
+def test_observations_stay_inside_their_bounds_on_builtin_scenarios(name: str) -> None:
+    env = parking_v0.parallel_env(name, collision="continue", max_steps=150, disturbance="additive", magnitude=0.5)
+    _rollout_inside_bounds(env, 0, 151)
+
+
+def test_render_accepts_a_mode_and_infos_hold_fresh_writable_arrays() -> None:
+    env = parking_v0.parallel_env("thesis", render_mode="rgb_array")
+    _, infos = env.reset(seed=0)
+    frame = env.render("rgb_array")  # RLlib's call
+    assert frame.dtype == np.uint8 and frame.ndim == 3
+    _, _, _, _, later = env.step(dict.fromkeys(env.agents, 1))
+    for info in (infos["robot_0"], later["robot_0"]):
+        assert info["pose"].flags.writeable and info["goal"].flags.writeable
+    later["robot_0"]["goal"][:] = 0.0  # the caller's copy: the next infos are untouched
+    _, _, _, _, after = env.step(dict.fromkeys(env.agents, 1))
+    np.testing.assert_array_equal(after["robot_0"]["goal"], [1.2, 1.3])
+    env.close()
+
+
+def test_the_documentation_table_lists_every_observation_field() -> None:
+    doc = parking_v0.ParkingEnv.__doc__
+    for field in OWN_FIELDS + NEIGHBOR_FIELDS + OBSTACLE_FIELDS + STATE_FIELDS:
+        assert field.meaning in doc
+    assert "{" + "observation_table}" not in doc
+    assert "| 5 + 4j |" in doc and "| 8 + D + 4k |" in doc
+
+
+def test_documentation_command_of_the_readme_works() -> None:
+    import swarm_env.env as module
+
+    assert module.ParkingEnv is parking_v0.ParkingEnv
