@@ -73,26 +73,12 @@ from swarm_env.dynamics import step
 from swarm_env.evaluation.controller import Controller, Plan, build_settings
 from swarm_env.geometry import face_normals, polytope_margin
 from swarm_env.scenario import Scenario
-from swarm_env.validation import check_bool, check_int, check_number
+from swarm_env.validation import check_bool, check_int, check_number, check_per_motion
 
 #: Largest number of switching sequences per robot the engine enumerates.
 MAX_SEQUENCES = 1 << 16
 #: Slack of the pruning bounds (m), far above rounding and far below any geometry.
 _PRUNE_TOL = 1e-9
-
-
-def _check_per_motion(name: str, value: Any) -> Any:
-    """``None``, one number ``>= 0`` or a list of them (one per motion); lists become tuples."""
-    if value is None:
-        return None
-    if isinstance(value, (list, tuple)):
-        if not value:
-            raise ValueError(f"{name}: expected a number or a non-empty list of numbers, got {value!r}")
-        for v in value:
-            check_number(name, v)
-        return tuple(float(v) for v in value)
-    check_number(name, value)
-    return float(value)
 
 
 @dataclass(frozen=True)
@@ -141,7 +127,7 @@ class RobustSettings(SwitchingSettings):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        object.__setattr__(self, "disturbance_bound", _check_per_motion("disturbance_bound", self.disturbance_bound))
+        object.__setattr__(self, "disturbance_bound", check_per_motion("disturbance_bound", self.disturbance_bound))
 
 
 @dataclass(frozen=True)
@@ -165,7 +151,7 @@ class StochasticSettings(SwitchingSettings):
         if self.quantile not in QUANTILES:
             raise ValueError(f"quantile: expected one of {QUANTILES}, got {self.quantile!r}")
         check_number("initial_variance", self.initial_variance)
-        object.__setattr__(self, "variance", _check_per_motion("variance", self.variance))
+        object.__setattr__(self, "variance", check_per_motion("variance", self.variance))
 
 
 def _per_motion(name: str, value: float | tuple[float, ...] | None, scenario: Scenario, power: int) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Robot kinematics: the motion table, the exact step of eq. (8) and the disturbances.
+"""Robot kinematics: the motion table, the exact step of eq. (8) and the disturbed step.
 
 Everything here is a pure numpy function over arrays whose leading axes are free
 (robots, switching sequences, episodes); the last axis of a pose is ``(x, y, theta)``.
@@ -8,11 +8,12 @@ functions, so each equation of the seed exists exactly once in the code base.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from swarm_env.validation import check_number
+# Disturbance is re-exported: scenarios, tests and users have always imported it from here.
+from swarm_env.disturbances import DISTRIBUTIONS, Disturbance
+
+__all__ = ["DISTRIBUTIONS", "Disturbance", "disturbed_step", "draw_noise", "motion_table", "step", "wrap_angle"]
 
 #: Below this |omega| (rad/s) the arc of eq. (8) is replaced by its straight-line limit.
 _OMEGA_EPS = 1e-12
@@ -71,69 +72,6 @@ def step(poses: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> np.n
     return out
 
 
-DISTURBANCE_KINDS = ("none", "multiplicative", "additive")
-DISTRIBUTIONS = ("bounded", "gaussian")
-
-
-@dataclass(frozen=True)
-class Disturbance:
-    """Disturbance acting on the simulated robots (SPEC section 2).
-
-    Attributes:
-        kind: ``"none"``, ``"multiplicative"`` (eq. 5/6) or ``"additive"`` (eq. 7).
-        distribution: ``"bounded"`` (uniform in a disc) or ``"gaussian"`` (std = magnitude / 3).
-        magnitude: disc radius; relative for multiplicative, m/s for additive.
-        heading: relative heading disturbance ``d3`` bound (uniform in ``[-heading, heading]``,
-            or std ``heading / 3`` when gaussian); 0 disables it.
-    """
-
-    kind: str = "none"
-    distribution: str = "bounded"
-    magnitude: float = 0.4
-    heading: float = 0.0
-
-    def __post_init__(self) -> None:
-        if self.kind not in DISTURBANCE_KINDS:
-            raise ValueError(f"disturbance.kind: unknown kind {self.kind!r}; expected one of {DISTURBANCE_KINDS}")
-        if self.distribution not in DISTRIBUTIONS:
-            raise ValueError(
-                f"disturbance.distribution: unknown distribution {self.distribution!r}; expected one of {DISTRIBUTIONS}"
-            )
-        for name in ("magnitude", "heading"):
-            check_number(f"disturbance.{name}", getattr(self, name))
-
-    @property
-    def active(self) -> bool:
-        """Whether the simulator needs random numbers at all."""
-        return self.kind != "none" and (self.magnitude > 0 or self.heading > 0)
-
-    def displacement_bound(self, v: np.ndarray, dt: float) -> np.ndarray:
-        """Per-motion bound ``D_M`` (m per step) on the position error, ``(M,)``.
-
-        Multiplicative: ``magnitude * |v_sigma| * T`` (0 for a motion that does not move,
-        the seed's ``sigma(k) D_M``); additive: ``magnitude * T`` in every motion.
-        Gaussian distributions return the 3-sigma value.
-        """
-        v = np.abs(np.asarray(v, dtype=np.float64))
-        if self.kind == "multiplicative":
-            return self.magnitude * v * dt
-        if self.kind == "additive":
-            return np.full_like(v, self.magnitude * dt)
-        return np.zeros_like(v)
-
-    def variance(self, v: np.ndarray, dt: float) -> np.ndarray:
-        """Per-motion, per-axis position variance ``Sigma_D`` added in one step, ``(M,)``.
-
-        Gaussian: ``(magnitude / 3 * |v_sigma| * T)^2`` (multiplicative) or
-        ``(magnitude / 3 * T)^2`` (additive). A bounded disc of radius ``r`` has per-axis
-        variance ``r^2 / 4``.
-        """
-        bound = self.displacement_bound(v, dt)
-        if self.distribution == "gaussian":
-            return (bound / 3.0) ** 2
-        return bound**2 / 4.0
-
-
 def draw_noise(rng: np.random.Generator, shape: tuple[int, ...], distribution: str) -> np.ndarray:
     """Unit noise for ``shape`` robot-steps, ``shape + (3,)``: ``(d1, d2)`` and ``d3``.
 
@@ -159,26 +97,24 @@ def disturbed_step(
 ) -> np.ndarray:
     """One simulated step under the disturbance models of SPEC section 2.
 
+    The kind's :class:`~swarm_env.disturbances.DisturbanceModel` displaces the positions;
+    the heading disturbance ``d3`` is common to every kind.
+
     Args:
         poses: ``(..., 3)`` current poses.
         v, omega: speeds of the applied motions, broadcastable to ``poses.shape[:-1]``.
         dt: sampling time (s).
-        disturbance: the disturbance model.
+        disturbance: the disturbance.
         noise: ``(..., 3)`` unit noise from :func:`draw_noise` (ignored when inactive).
 
     Returns:
         ``(..., 3)`` next poses.
     """
     nominal = step(poses, v, omega, dt)
-    if not disturbance.active or noise is None:
+    model = disturbance.model
+    if noise is None or not model.active(disturbance.magnitude, disturbance.heading):
         return nominal
-    delta = nominal[..., :2] - poses[..., :2]  # (..., 2)
-    d = disturbance.magnitude * noise[..., :2]
-    if disturbance.kind == "multiplicative":
-        delta_perp = np.stack([-delta[..., 1], delta[..., 0]], axis=-1)
-        position = poses[..., :2] + (1.0 + d[..., :1]) * delta + d[..., 1:2] * delta_perp
-    else:  # additive, eq. (7): an external push, present in every motion
-        position = nominal[..., :2] + dt * d
+    position = model.displace(poses, nominal, disturbance.magnitude * noise[..., :2], dt)
     theta = poses[..., 2] + (1.0 + disturbance.heading * noise[..., 2]) * dt * np.asarray(omega)
     return np.concatenate([position, theta[..., None]], axis=-1)
 

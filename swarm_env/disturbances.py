@@ -1,0 +1,196 @@
+"""Disturbance models of SPEC section 2: one class per kind, all in one registry.
+
+A kind says how a step is displaced (the simulator) and how far it can be displaced (the
+controllers' ``D_M`` per motion and ``Sigma_D``). Everything that needs a kind asks the
+registry: :class:`Disturbance` (the scenario's record of kind, distribution and magnitudes),
+the simulator :func:`swarm_env.dynamics.disturbed_step`, the scenario loader and the CLI
+choices. Adding a kind is one subclass of :class:`DisturbanceModel` decorated with
+:func:`register_disturbance`.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from swarm_env.validation import check_choice, check_number
+
+#: Noise distributions of SPEC section 2: ``bounded`` (uniform in a disc) or ``gaussian``.
+DISTRIBUTIONS = ("bounded", "gaussian")
+
+
+class DisturbanceModel(ABC):
+    """One kind of disturbance. Instances hold no state; the magnitudes come as arguments."""
+
+    kind: ClassVar[str]
+    """The name scenarios and the CLI use (``[disturbance] kind = "..."``)."""
+
+    def active(self, magnitude: float, heading: float) -> bool:
+        """Whether the simulator needs random numbers at all."""
+        return magnitude > 0 or heading > 0
+
+    @abstractmethod
+    def displace(self, poses: np.ndarray, nominal: np.ndarray, d: np.ndarray, dt: float) -> np.ndarray:
+        """Disturbed positions ``(..., 2)`` after one step.
+
+        Args:
+            poses: ``(..., 3)`` poses before the step.
+            nominal: ``(..., 3)`` poses after the undisturbed step, eq. (8).
+            d: ``(..., 2)`` noise already scaled by the magnitude.
+            dt: sampling time ``T`` (s).
+        """
+
+    @abstractmethod
+    def displacement_bound(self, magnitude: float, v: np.ndarray, dt: float) -> np.ndarray:
+        """Per-motion bound ``D_M`` (m per step) on the position error, ``(M,)`` from the speeds ``v``.
+
+        For a gaussian distribution the same formula gives the 3-sigma value.
+        """
+
+    def variance(self, magnitude: float, distribution: str, v: np.ndarray, dt: float) -> np.ndarray:
+        """Per-motion, per-axis position variance ``Sigma_D`` added in one step, ``(M,)``.
+
+        Gaussian: ``(D_M / 3)^2`` (``magnitude`` is 3 sigma); a bounded disc of radius ``r``
+        has per-axis variance ``r^2 / 4``.
+        """
+        bound = self.displacement_bound(magnitude, v, dt)
+        if distribution == "gaussian":
+            return (bound / 3.0) ** 2
+        return bound**2 / 4.0
+
+
+_MODELS: dict[str, DisturbanceModel] = {}
+
+
+def register_disturbance(cls: type[DisturbanceModel]) -> type[DisturbanceModel]:
+    """Class decorator: make ``cls.kind`` a disturbance kind of scenarios, env and CLI.
+
+    Raises:
+        ValueError: the kind is not a non-empty string, or is already registered.
+    """
+    kind = getattr(cls, "kind", None)
+    if not isinstance(kind, str) or not kind:
+        raise ValueError(f"{cls.__name__}.kind: expected a non-empty string, got {kind!r}")
+    if kind in _MODELS:
+        raise ValueError(f"{cls.__name__}.kind: {kind!r} is already registered by {type(_MODELS[kind]).__name__}")
+    _MODELS[kind] = cls()
+    return cls
+
+
+def disturbance_kinds() -> tuple[str, ...]:
+    """Registered kinds, in registration order (``"none"`` first)."""
+    return tuple(_MODELS)
+
+
+def disturbance_model(kind: str) -> DisturbanceModel:
+    """The model of ``kind``.
+
+    Raises:
+        ValueError: ``"disturbance.kind: unknown kind ..."`` naming the registered ones.
+    """
+    model = _MODELS.get(kind) if isinstance(kind, str) else None
+    if model is None:
+        raise ValueError(f"disturbance.kind: unknown kind {kind!r}; expected one of {disturbance_kinds()}")
+    return model
+
+
+@register_disturbance
+class NoDisturbance(DisturbanceModel):
+    """The nominal step, eq. (8): no random numbers, no bounds."""
+
+    kind = "none"
+
+    def active(self, magnitude: float, heading: float) -> bool:
+        """Never: the magnitudes of a ``none`` disturbance are kept for the record only."""
+        return False
+
+    def displace(self, poses: np.ndarray, nominal: np.ndarray, d: np.ndarray, dt: float) -> np.ndarray:
+        """The nominal positions."""
+        return nominal[..., :2]
+
+    def displacement_bound(self, magnitude: float, v: np.ndarray, dt: float) -> np.ndarray:
+        """Zero in every motion."""
+        return np.zeros_like(np.asarray(v, dtype=np.float64))
+
+
+@register_disturbance
+class MultiplicativeDisturbance(DisturbanceModel):
+    """Eq. (5)/(6): ``p+ = p + (1 + d1) Delta + d2 Delta_perp``, relative to the nominal move.
+
+    A motion that does not translate (``v = 0``) is never displaced: spinning is always safe.
+    """
+
+    kind = "multiplicative"
+
+    def displace(self, poses: np.ndarray, nominal: np.ndarray, d: np.ndarray, dt: float) -> np.ndarray:
+        """Nominal displacement scaled by ``1 + d1`` plus ``d2`` times its 90-degree rotation."""
+        delta = nominal[..., :2] - poses[..., :2]  # (..., 2)
+        delta_perp = np.stack([-delta[..., 1], delta[..., 0]], axis=-1)
+        return poses[..., :2] + (1.0 + d[..., :1]) * delta + d[..., 1:2] * delta_perp
+
+    def displacement_bound(self, magnitude: float, v: np.ndarray, dt: float) -> np.ndarray:
+        """``magnitude * |v_sigma| * T``: the seed's ``sigma(k) D_M`` (0 for a spinning motion)."""
+        return magnitude * np.abs(np.asarray(v, dtype=np.float64)) * dt
+
+
+@register_disturbance
+class AdditiveDisturbance(DisturbanceModel):
+    """Eq. (7): ``p+ = p + Delta + T d``, an external push (m/s) present in every motion."""
+
+    kind = "additive"
+
+    def displace(self, poses: np.ndarray, nominal: np.ndarray, d: np.ndarray, dt: float) -> np.ndarray:
+        """Nominal positions pushed by ``T d``."""
+        return nominal[..., :2] + dt * d
+
+    def displacement_bound(self, magnitude: float, v: np.ndarray, dt: float) -> np.ndarray:
+        """``magnitude * T`` in every motion, spinning included."""
+        return np.full_like(np.asarray(v, dtype=np.float64), magnitude * dt)
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """Disturbance acting on the simulated robots (SPEC section 2), as a scenario records it.
+
+    The behaviour of each kind lives in its :class:`DisturbanceModel` (:attr:`model`); the
+    methods here delegate to it with this record's magnitudes.
+
+    Attributes:
+        kind: a registered kind: ``"none"``, ``"multiplicative"`` (eq. 5/6), ``"additive"`` (eq. 7).
+        distribution: ``"bounded"`` (uniform in a disc) or ``"gaussian"`` (std = magnitude / 3).
+        magnitude: disc radius; relative for multiplicative, m/s for additive.
+        heading: relative heading disturbance ``d3`` bound (uniform in ``[-heading, heading]``,
+            or std ``heading / 3`` when gaussian); 0 disables it.
+    """
+
+    kind: str = "none"
+    distribution: str = "bounded"
+    magnitude: float = 0.4
+    heading: float = 0.0
+
+    def __post_init__(self) -> None:
+        disturbance_model(self.kind)
+        check_choice("disturbance.distribution", self.distribution, DISTRIBUTIONS, noun="distribution")
+        for name in ("magnitude", "heading"):
+            check_number(f"disturbance.{name}", getattr(self, name))
+
+    @property
+    def model(self) -> DisturbanceModel:
+        """The registered model of :attr:`kind`."""
+        return _MODELS[self.kind]
+
+    @property
+    def active(self) -> bool:
+        """Whether the simulator needs random numbers at all."""
+        return self.model.active(self.magnitude, self.heading)
+
+    def displacement_bound(self, v: np.ndarray, dt: float) -> np.ndarray:
+        """Per-motion bound ``D_M`` (m per step) on the position error, ``(M,)``; see the kind's model."""
+        return self.model.displacement_bound(self.magnitude, v, dt)
+
+    def variance(self, v: np.ndarray, dt: float) -> np.ndarray:
+        """Per-motion, per-axis position variance ``Sigma_D`` added in one step, ``(M,)``."""
+        return self.model.variance(self.magnitude, self.distribution, v, dt)

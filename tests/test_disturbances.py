@@ -1,0 +1,118 @@
+"""Disturbance models (SPEC section 2), one class per kind, against hand-derived numbers."""
+
+import numpy as np
+import pytest
+
+from swarm_env import Disturbance, load_scenario
+from swarm_env import disturbances as dist
+from swarm_env.disturbances import (
+    AdditiveDisturbance,
+    DisturbanceModel,
+    MultiplicativeDisturbance,
+    NoDisturbance,
+    disturbance_kinds,
+    disturbance_model,
+    register_disturbance,
+)
+from swarm_env.dynamics import disturbed_step, step
+
+# Thesis robot (SPEC section 1): motion 0 spins (v = 0), motion 1 drives at v = -0.17 m/s.
+V = np.array([0.0, -0.17])
+DT = 0.1
+
+
+def test_the_three_kinds_of_spec_section_2_are_registered_none_first():
+    assert disturbance_kinds() == ("none", "multiplicative", "additive")
+    assert isinstance(disturbance_model("none"), NoDisturbance)
+    assert isinstance(disturbance_model("multiplicative"), MultiplicativeDisturbance)
+    assert isinstance(disturbance_model("additive"), AdditiveDisturbance)
+    with pytest.raises(ValueError, match=r"disturbance.kind: unknown kind 'wind'; expected one of \('none'"):
+        disturbance_model("wind")
+
+
+def test_multiplicative_bound_is_the_seeds_d_m_only_while_moving():
+    # D_M = 0.4 * a_1 * T = 0.4 * 0.17 * 0.1 = 0.0068 m; the spinning motion gets 0 (sigma(k) D_M).
+    model = MultiplicativeDisturbance()
+    np.testing.assert_allclose(model.displacement_bound(0.4, V, DT), [0.0, 0.0068], rtol=1e-12, atol=0)
+    # Gaussian: std D_M / 3 = 0.0022667 m, variance 5.1378e-6 m^2 per axis.
+    np.testing.assert_allclose(model.variance(0.4, "gaussian", V, DT), [0.0, 0.0068**2 / 9], rtol=1e-12)
+    assert model.variance(0.4, "gaussian", V, DT)[1] == pytest.approx(5.1378e-6, rel=1e-4)
+    # Uniform in a disc of radius r: per-axis variance r^2 / 4 = 1.156e-5 m^2.
+    np.testing.assert_allclose(model.variance(0.4, "bounded", V, DT), [0.0, 1.156e-5], rtol=1e-12)
+
+
+def test_additive_bound_is_magnitude_times_t_in_every_motion():
+    model = AdditiveDisturbance()
+    # D_d = 0.05 m/s * 0.1 s = 0.005 m, spinning included.
+    np.testing.assert_allclose(model.displacement_bound(0.05, V, DT), [0.005, 0.005], rtol=1e-12)
+    # Sigma = (magnitude / 3 * T)^2 = (0.05 / 3 * 0.1)^2 = 2.7778e-6 m^2.
+    np.testing.assert_allclose(model.variance(0.05, "gaussian", V, DT), [2.7777777777e-6] * 2, rtol=1e-9)
+    np.testing.assert_allclose(model.variance(0.05, "bounded", V, DT), [6.25e-6] * 2, rtol=1e-12)
+
+
+def test_none_has_no_bound_and_never_needs_noise():
+    model = NoDisturbance()
+    np.testing.assert_array_equal(model.displacement_bound(0.4, V, DT), [0.0, 0.0])
+    assert not model.active(0.4, 0.3)
+    assert not Disturbance("none", magnitude=0.4, heading=0.3).active
+    assert Disturbance("additive", magnitude=0.0, heading=0.1).active
+    assert not Disturbance("additive", magnitude=0.0, heading=0.0).active
+
+
+def test_multiplicative_displacement_by_hand():
+    # Nominal move Delta = (0.01, 0) from the origin; d = (0.5, 0.2):
+    # p+ = (1 + 0.5) * (0.01, 0) + 0.2 * (0, 0.01) = (0.015, 0.002).
+    poses = np.array([0.0, 0.0, 0.0])
+    nominal = np.array([0.01, 0.0, 0.0])
+    out = MultiplicativeDisturbance().displace(poses, nominal, np.array([0.5, 0.2]), DT)
+    np.testing.assert_allclose(out, [0.015, 0.002], rtol=1e-12)
+
+
+def test_additive_displacement_by_hand():
+    # p+ = nominal + T d = (1, 2) + 0.1 * (0.3, -0.4) = (1.03, 1.96), whatever the move.
+    out = AdditiveDisturbance().displace(np.zeros(3), np.array([1.0, 2.0, 0.5]), np.array([0.3, -0.4]), DT)
+    np.testing.assert_allclose(out, [1.03, 1.96], rtol=1e-12)
+
+
+def test_the_record_delegates_to_its_kinds_model():
+    record = Disturbance("multiplicative", "gaussian", 0.4)
+    assert isinstance(record.model, MultiplicativeDisturbance)
+    np.testing.assert_array_equal(record.displacement_bound(V, DT), record.model.displacement_bound(0.4, V, DT))
+    np.testing.assert_array_equal(record.variance(V, DT), record.model.variance(0.4, "gaussian", V, DT))
+
+
+class _Steady(DisturbanceModel):
+    """A constant push of 0.2 m/s along +x, whatever the noise (a test kind)."""
+
+    kind = "steady"
+
+    def displace(self, poses, nominal, d, dt):
+        return nominal[..., :2] + np.array([0.2 * dt, 0.0])
+
+    def displacement_bound(self, magnitude, v, dt):
+        return np.full_like(np.asarray(v, dtype=np.float64), magnitude * dt)
+
+
+def test_a_new_kind_is_one_class(monkeypatch):
+    monkeypatch.setattr(dist, "_MODELS", dict(dist._MODELS))  # the registration ends with the test
+    register_disturbance(_Steady)
+    assert disturbance_kinds()[-1] == "steady"
+    # The scenario loader, the simulator and the controllers' bound all see it.
+    scenario = load_scenario("thesis").with_overrides(disturbance="steady", magnitude=0.2)
+    assert isinstance(scenario.disturbance.model, _Steady)
+    np.testing.assert_allclose(scenario.disturbance.displacement_bound(scenario.robot.v, scenario.dt), [0.02, 0.02])
+    poses = scenario.starts
+    v, omega = scenario.robot.v[[1, 0, 1]], scenario.robot.omega[[1, 0, 1]]
+    moved = disturbed_step(poses, v, omega, scenario.dt, scenario.disturbance, np.zeros((3, 3)))
+    nominal = step(poses, v, omega, scenario.dt)
+    np.testing.assert_allclose(moved[:, :2] - nominal[:, :2], [[0.02, 0.0]] * 3, atol=1e-15)
+    with pytest.raises(ValueError, match="'steady' is already registered by _Steady"):
+        register_disturbance(_Steady)
+
+
+def test_a_kind_must_be_named():
+    class Nameless(MultiplicativeDisturbance):
+        kind = ""
+
+    with pytest.raises(ValueError, match="Nameless.kind: expected a non-empty string"):
+        register_disturbance(Nameless)
