@@ -9,7 +9,7 @@ field and the problem. Overrides (env keyword arguments) go through the same val
 from __future__ import annotations
 
 import copy
-import math
+import dataclasses
 import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -20,6 +20,19 @@ from typing import Any
 import numpy as np
 
 from swarm_env.dynamics import Disturbance, motion_table
+from swarm_env.validation import (
+    check_int,
+    check_number,
+    check_string,
+    check_table,
+    check_tables,
+    check_vector,
+    errors_from,
+    is_range,
+    parse_int,
+    parse_int_range,
+    parse_number,
+)
 
 _TOP_KEYS = {
     "name",
@@ -36,7 +49,8 @@ _TOP_KEYS = {
 }
 _REQUIRED_TOP = ("name", "dt", "max_steps", "goal_tolerance", "robot", "robots")
 _ROBOT_KEYS = ("radius", "wheel_base", "wheel_radius", "v_max", "motions")
-_DISTURBANCE_KEYS = ("kind", "distribution", "magnitude", "heading")
+_DEFAULT_DISTURBANCE = Disturbance()
+_DISTURBANCE_KEYS = tuple(f.name for f in dataclasses.fields(Disturbance))
 
 
 @dataclass(frozen=True)
@@ -145,12 +159,7 @@ class Scenario:
                 {"center": c.tolist(), "radius": float(r)}
                 for c, r in zip(self.obstacle_centers, self.obstacle_radii, strict=True)
             ],
-            "disturbance": {
-                "kind": self.disturbance.kind,
-                "distribution": self.disturbance.distribution,
-                "magnitude": self.disturbance.magnitude,
-                "heading": self.disturbance.heading,
-            },
+            "disturbance": {k: getattr(self.disturbance, k) for k in _DISTURBANCE_KEYS},
             "controllers": copy.deepcopy(self.controllers),
         }
         return raw
@@ -186,184 +195,144 @@ class Scenario:
         return scenario_from_dict(raw, source=f"{self.source} (overrides)")
 
 
-class _Checker:
-    """Reads typed fields out of a raw table, raising ``ValueError`` with file and field."""
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, path: str, problem: str) -> None:
-        raise ValueError(f"{self.source}: {path}: {problem}")
-
-    def table(self, raw: Any, path: str, allowed: set[str] | tuple[str, ...], required: tuple[str, ...]) -> dict:
-        if not isinstance(raw, dict):
-            self.fail(path, f"expected a table, got {type(raw).__name__} {raw!r}")
-        for key in raw:
-            if key not in allowed:
-                self.fail(f"{path}.{key}" if path else key, f"unknown key; allowed keys are {sorted(allowed)}")
-        for key in required:
-            if key not in raw:
-                self.fail(f"{path}.{key}" if path else key, "missing field")
-        return raw
-
-    def number(self, value: Any, path: str, *, positive: bool = False, nonnegative: bool = False) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(path, f"expected a number, got {type(value).__name__} {value!r}")
-        if not math.isfinite(value):
-            self.fail(path, f"expected a finite number, got {value!r}")
-        if positive and value <= 0:
-            self.fail(path, f"must be > 0, got {value!r}")
-        if nonnegative and value < 0:
-            self.fail(path, f"must be >= 0, got {value!r}")
-        return float(value)
-
-    def integer(self, value: Any, path: str) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            self.fail(path, f"expected an integer, got {type(value).__name__} {value!r}")
-        if value <= 0:
-            self.fail(path, f"must be > 0, got {value!r}")
-        return int(value)
-
-    def string(self, value: Any, path: str) -> str:
-        if not isinstance(value, str):
-            self.fail(path, f"expected a string, got {type(value).__name__} {value!r}")
-        return value
-
-    def vector(self, value: Any, path: str, length: int) -> list[float]:
-        if not isinstance(value, (list, tuple)) or len(value) != length:
-            self.fail(path, f"expected a list of {length} numbers, got {value!r}")
-        return [self.number(v, f"{path}[{i}]") for i, v in enumerate(value)]
-
-    def array_of_tables(self, value: Any, path: str) -> list:
-        if not isinstance(value, list):
-            self.fail(path, f"expected an array of tables ([[{path}]]), got {type(value).__name__} {value!r}")
-        return value
-
-
 def scenario_from_dict(raw: dict[str, Any], source: str = "<dict>") -> Scenario:
     """Validate a raw TOML-like table and build the :class:`Scenario`.
 
     Raises:
         ValueError: ``"<source>: <field>: <problem>"`` for the first problem found.
     """
-    check = _Checker(source)
-    check.table(raw, "", _TOP_KEYS, _REQUIRED_TOP)
-    name = check.string(raw["name"], "name")
-    description = check.string(raw.get("description", ""), "description")
-    dt = check.number(raw["dt"], "dt", positive=True)
-    max_steps = check.integer(raw["max_steps"], "max_steps")
-    goal_tolerance = check.number(raw["goal_tolerance"], "goal_tolerance", positive=True)
+    with errors_from(source):
+        check_table("", raw, _TOP_KEYS, _REQUIRED_TOP)
+        name = check_string("name", raw["name"])
+        description = check_string("description", raw.get("description", ""))
+        dt = check_number("dt", raw["dt"], positive=True)
+        max_steps = check_int("max_steps", raw["max_steps"], 1)
+        goal_tolerance = check_number("goal_tolerance", raw["goal_tolerance"], positive=True)
+        robot = _read_robot(raw["robot"])
+        starts, goals = _read_robots(raw["robots"])
+        centers, radii = _read_obstacles(raw.get("obstacles", []))
+        disturbance = _read_disturbance(raw.get("disturbance", {}))
+        controllers = _read_controllers(raw.get("controllers", {}))
+        _check_layout(starts, goals, centers, radii, robot.radius)
+        return Scenario(
+            name=name,
+            dt=dt,
+            max_steps=max_steps,
+            goal_tolerance=goal_tolerance,
+            robot=robot,
+            starts=starts,
+            goals=goals,
+            obstacle_centers=centers,
+            obstacle_radii=radii,
+            disturbance=disturbance,
+            arena=_read_arena(raw["arena"]) if "arena" in raw else _bounding_arena(starts, goals, centers, radii),
+            controllers=controllers,
+            description=description,
+            source=source,
+        )
 
-    robot_raw = check.table(raw["robot"], "robot", _ROBOT_KEYS, _ROBOT_KEYS)
-    radius = check.number(robot_raw["radius"], "robot.radius", positive=True)
-    wheel_base = check.number(robot_raw["wheel_base"], "robot.wheel_base", positive=True)
-    wheel_radius = check.number(robot_raw["wheel_radius"], "robot.wheel_radius", positive=True)
-    v_max = check.number(robot_raw["v_max"], "robot.v_max", positive=True)
-    motions_raw = robot_raw["motions"]
+
+def _read_robot(raw: Any) -> RobotModel:
+    """The ``[robot]`` table; motion 0 must spin on the spot (the safe fallback)."""
+    check_table("robot", raw, _ROBOT_KEYS, _ROBOT_KEYS)
+    radius, wheel_base, wheel_radius, v_max = (
+        check_number(f"robot.{key}", raw[key], positive=True)
+        for key in ("radius", "wheel_base", "wheel_radius", "v_max")
+    )
+    motions_raw = raw["motions"]
     if not isinstance(motions_raw, list) or len(motions_raw) < 1:
-        check.fail("robot.motions", f"expected a non-empty list of [left, right] pairs, got {motions_raw!r}")
+        raise ValueError(f"robot.motions: expected a non-empty list of [left, right] pairs, got {motions_raw!r}")
     motions = []
     for i, m in enumerate(motions_raw):
-        left, right = check.vector(m, f"robot.motions[{i}]", 2)
+        left, right = check_vector(f"robot.motions[{i}]", m, 2)
         if abs(left) > 1 or abs(right) > 1:
-            check.fail(f"robot.motions[{i}]", f"wheel speeds are fractions of v_max in [-1, 1], got {m!r}")
+            raise ValueError(f"robot.motions[{i}]: wheel speeds are fractions of v_max in [-1, 1], got {m!r}")
         motions.append((left, right))
     if motions[0][0] + motions[0][1] != 0:
-        check.fail(
-            "robot.motions[0]",
-            f"motion 0 is the safe fallback and must not translate (left = -right), got {list(motions[0])!r}",
+        raise ValueError(
+            "robot.motions[0]: motion 0 is the safe fallback and must not translate (left = -right), "
+            f"got {list(motions[0])!r}"
         )
-    robot = RobotModel(radius, wheel_base, wheel_radius, v_max, tuple(motions))
+    return RobotModel(radius, wheel_base, wheel_radius, v_max, tuple(motions))
 
-    robots_raw = check.array_of_tables(raw["robots"], "robots")
-    if len(robots_raw) < 1:
-        check.fail("robots", "a scenario needs at least one robot, got 0")
+
+def _read_robots(raw: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The ``[[robots]]`` tables: starts ``(N, 3)`` and goals ``(N, 2)``."""
+    check_tables("robots", raw)
+    if len(raw) < 1:
+        raise ValueError("robots: a scenario needs at least one robot, got 0")
     starts, goals = [], []
-    for i, r in enumerate(robots_raw):
-        check.table(r, f"robots[{i}]", ("start", "goal"), ("start", "goal"))
-        starts.append(check.vector(r["start"], f"robots[{i}].start", 3))
-        goals.append(check.vector(r["goal"], f"robots[{i}].goal", 2))
-    starts_arr = np.array(starts, dtype=np.float64).reshape(-1, 3)
-    goals_arr = np.array(goals, dtype=np.float64).reshape(-1, 2)
+    for i, r in enumerate(raw):
+        check_table(f"robots[{i}]", r, ("start", "goal"), ("start", "goal"))
+        starts.append(check_vector(f"robots[{i}].start", r["start"], 3))
+        goals.append(check_vector(f"robots[{i}].goal", r["goal"], 2))
+    return np.array(starts, dtype=np.float64).reshape(-1, 3), np.array(goals, dtype=np.float64).reshape(-1, 2)
 
-    obstacles_raw = check.array_of_tables(raw.get("obstacles", []), "obstacles")
+
+def _read_obstacles(raw: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The ``[[obstacles]]`` tables: centres ``(K, 2)`` and radii ``(K,)``."""
+    check_tables("obstacles", raw)
     centers, radii = [], []
-    for j, o in enumerate(obstacles_raw):
-        check.table(o, f"obstacles[{j}]", ("center", "radius"), ("center", "radius"))
-        centers.append(check.vector(o["center"], f"obstacles[{j}].center", 2))
-        radii.append(check.number(o["radius"], f"obstacles[{j}].radius", positive=True))
-    centers_arr = np.array(centers, dtype=np.float64).reshape(-1, 2)
-    radii_arr = np.array(radii, dtype=np.float64)
+    for j, o in enumerate(raw):
+        check_table(f"obstacles[{j}]", o, ("center", "radius"), ("center", "radius"))
+        centers.append(check_vector(f"obstacles[{j}].center", o["center"], 2))
+        radii.append(check_number(f"obstacles[{j}].radius", o["radius"], positive=True))
+    return np.array(centers, dtype=np.float64).reshape(-1, 2), np.array(radii, dtype=np.float64)
 
-    disturbance_raw = check.table(raw.get("disturbance", {}), "disturbance", _DISTURBANCE_KEYS, ())
-    kind = check.string(disturbance_raw.get("kind", "none"), "disturbance.kind")
-    distribution = check.string(disturbance_raw.get("distribution", "bounded"), "disturbance.distribution")
-    magnitude = check.number(disturbance_raw.get("magnitude", 0.4), "disturbance.magnitude", nonnegative=True)
-    heading = check.number(disturbance_raw.get("heading", 0.0), "disturbance.heading", nonnegative=True)
-    try:
-        disturbance = Disturbance(kind, distribution, magnitude, heading)
-    except ValueError as err:
-        raise ValueError(f"{source}: {err}") from None
 
-    # Any registered controller may have a table; its values are checked by the controller's
-    # settings dataclass when it is built.
-    from swarm_env.evaluation.registry import controller_names
+def _read_disturbance(raw: Any) -> Disturbance:
+    """The ``[disturbance]`` table; absent keys take the defaults of :class:`Disturbance`."""
+    check_table("disturbance", raw, _DISTURBANCE_KEYS)
+    values = {key: raw.get(key, getattr(_DEFAULT_DISTURBANCE, key)) for key in _DISTURBANCE_KEYS}
+    for key in ("kind", "distribution"):
+        check_string(f"disturbance.{key}", values[key])
+    # Disturbance checks the kind against the registry of disturbance models.
+    return Disturbance(**values)
 
-    controllers_raw = check.table(raw.get("controllers", {}), "controllers", tuple(controller_names()), ())
+
+def _read_controllers(raw: Any) -> dict[str, dict[str, Any]]:
+    """``[controllers.<name>]`` tables of registered controllers.
+
+    Their values are checked by each controller's settings dataclass when it is built.
+    """
+    from swarm_env.evaluation.registry import controller_names  # the registry imports this module
+
+    check_table("controllers", raw, tuple(controller_names()))
     controllers = {}
-    for cname, settings in controllers_raw.items():
+    for name, settings in raw.items():
         if not isinstance(settings, dict):
-            check.fail(f"controllers.{cname}", f"expected a table of settings, got {settings!r}")
-        controllers[cname] = dict(settings)
-
-    _check_layout(check, starts_arr, goals_arr, centers_arr, radii_arr, radius)
-
-    if "arena" in raw:
-        arena_list = check.vector(raw["arena"], "arena", 4)
-        if arena_list[0] >= arena_list[1] or arena_list[2] >= arena_list[3]:
-            check.fail("arena", f"expected [xmin, xmax, ymin, ymax] with xmin < xmax and ymin < ymax, got {arena_list}")
-        arena = tuple(arena_list)
-    else:
-        arena = _bounding_arena(starts_arr, goals_arr, centers_arr, radii_arr)
-
-    return Scenario(
-        name=name,
-        dt=dt,
-        max_steps=max_steps,
-        goal_tolerance=goal_tolerance,
-        robot=robot,
-        starts=starts_arr,
-        goals=goals_arr,
-        obstacle_centers=centers_arr,
-        obstacle_radii=radii_arr,
-        disturbance=disturbance,
-        arena=arena,
-        controllers=controllers,
-        description=description,
-        source=source,
-    )
+            raise ValueError(f"controllers.{name}: expected a table of settings, got {settings!r}")
+        controllers[name] = dict(settings)
+    return controllers
 
 
-def _check_layout(
-    check: _Checker, starts: np.ndarray, goals: np.ndarray, centers: np.ndarray, radii: np.ndarray, radius: float
-) -> None:
+def _read_arena(raw: Any) -> tuple[float, float, float, float]:
+    """``arena = [xmin, xmax, ymin, ymax]``."""
+    xmin, xmax, ymin, ymax = check_vector("arena", raw, 4)
+    if xmin >= xmax or ymin >= ymax:
+        raise ValueError(
+            f"arena: expected [xmin, xmax, ymin, ymax] with xmin < xmax and ymin < ymax, got {[xmin, xmax, ymin, ymax]}"
+        )
+    return (xmin, xmax, ymin, ymax)
+
+
+def _check_layout(starts: np.ndarray, goals: np.ndarray, centers: np.ndarray, radii: np.ndarray, radius: float) -> None:
     """Starts and goals free of obstacles and of each other (true geometry, SPEC section 3)."""
     for label, points in (("start", starts[:, :2]), ("goal", goals)):
         for j, (c, r) in enumerate(zip(centers, radii, strict=True)):
             dist = np.linalg.norm(points - c, axis=1)
             for i in np.flatnonzero(dist < r + radius):
-                check.fail(
-                    f"robots[{i}].{label}",
-                    f"{points[i].tolist()} is inside obstacles[{j}] (distance {dist[i]:.4f} m "
-                    f"< obstacle radius + robot radius = {r + radius:.4f} m)",
+                raise ValueError(
+                    f"robots[{i}].{label}: {points[i].tolist()} is inside obstacles[{j}] (distance {dist[i]:.4f} m "
+                    f"< obstacle radius + robot radius = {r + radius:.4f} m)"
                 )
         for i in range(len(points)):
             for k in range(i + 1, len(points)):
                 dist = float(np.linalg.norm(points[i] - points[k]))
                 if dist < 2 * radius:
-                    check.fail(
-                        f"robots[{k}].{label}",
-                        f"overlaps robots[{i}].{label} (distance {dist:.4f} m < 2 x robot radius = {2 * radius:.4f} m)",
+                    raise ValueError(
+                        f"robots[{k}].{label}: overlaps robots[{i}].{label} "
+                        f"(distance {dist:.4f} m < 2 x robot radius = {2 * radius:.4f} m)"
                     )
 
 
@@ -394,58 +363,130 @@ def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
     Args:
         name_or_path: a built-in name (``"thesis"``), a path to a TOML file, a generator
             name ``"random:N=6,obstacles=3,seed=4"`` (keys of :func:`random_scenario`), or a
-            :class:`Scenario` (returned as is).
+            :class:`Scenario` (returned as is). A generator name with a range
+            (``seed=0..99``) names many scenarios: expand it with :func:`expand_scenarios`.
 
     Raises:
-        ValueError: unknown name, unreadable TOML or any invalid field.
+        ValueError: unknown name, a directory, unreadable TOML or any invalid field.
     """
     if isinstance(name_or_path, Scenario):
         return name_or_path
     text = str(name_or_path)
-    if text.startswith("random:") or text == "random":
+    if _is_generator_name(text):
         return random_scenario(**_parse_random_name(text))
-    path = Path(text)
-    if not path.suffix and not path.exists():
-        candidate = _builtin_dir() / f"{text}.toml"
-        if not candidate.exists():
-            raise ValueError(
-                f"scenario {text!r}: not a built-in name ({', '.join(builtin_scenarios())}), "
-                "not a file, and not a 'random:...' generator name"
-            )
-        path = candidate
-    if not path.exists():
-        raise ValueError(f"scenario {text!r}: file not found")
+    path = _scenario_path(text)
     try:
         raw = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"{path}: invalid TOML: {err}") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ValueError(f"scenario {text!r}: cannot read {path}: {err}") from None
     return scenario_from_dict(raw, source=str(path))
 
 
-_RANDOM_KEYS = {
-    "N": "n_robots",
-    "obstacles": "n_obstacles",
-    "seed": "seed",
-    "arena": "arena_size",
-    "spacing": "min_spacing",
+def _scenario_path(text: str) -> Path:
+    """The TOML file a scenario name or path stands for; a built-in name wins over a folder."""
+    choices = f"a built-in name ({', '.join(builtin_scenarios())}), a TOML file or a 'random:...' generator name"
+    if not text.strip():
+        raise ValueError(f"scenario {text!r}: empty name; expected {choices}")
+    path = Path(text)
+    if path.is_file():
+        return path
+    builtin = _builtin_dir() / f"{text}.toml"
+    if not path.suffix and builtin.is_file():
+        return builtin
+    if path.is_dir():
+        raise ValueError(f"scenario {text!r}: {path} is a directory; expected {choices}")
+    if not path.suffix:
+        raise ValueError(
+            f"scenario {text!r}: not a built-in name, not a file, and not a generator name; expected {choices}"
+        )
+    raise ValueError(f"scenario {text!r}: file not found")
+
+
+#: Fields of a generator name: key -> (keyword of random_scenario, lowest integer or None for a
+#: real number, whether a real must be > 0).
+_RANDOM_FIELDS: dict[str, tuple[str, int | None, bool]] = {
+    "N": ("n_robots", 1, False),
+    "obstacles": ("n_obstacles", 0, False),
+    "seed": ("seed", 0, False),
+    "arena": ("arena_size", None, True),
+    "spacing": ("min_spacing", None, False),
 }
 
 
-def _parse_random_name(text: str) -> dict[str, Any]:
-    """``"random:N=6,obstacles=3,seed=4"`` -> keyword arguments of :func:`random_scenario`."""
-    kwargs: dict[str, Any] = {}
-    body = text.partition(":")[2]
-    for item in filter(None, body.split(",")):
+def _is_generator_name(text: str) -> bool:
+    return text.startswith("random:") or text == "random"
+
+
+def _split_random_name(text: str) -> list[tuple[str, str]]:
+    """``"random:N=6,seed=4"`` -> ``[("N", "6"), ("seed", "4")]``, keys checked."""
+    items = []
+    for item in filter(None, text.partition(":")[2].split(",")):
         key, sep, value = item.partition("=")
         key = key.strip()
-        if not sep or key not in _RANDOM_KEYS:
-            raise ValueError(f"scenario {text!r}: {item!r}: expected key=value with key in {sorted(_RANDOM_KEYS)}")
-        try:
-            number = float(value)
-        except ValueError:
-            raise ValueError(f"scenario {text!r}: {key}: expected a number, got {value!r}") from None
-        kwargs[_RANDOM_KEYS[key]] = int(number) if key in ("N", "obstacles", "seed") else number
+        if not sep or key not in _RANDOM_FIELDS:
+            raise ValueError(f"scenario {text!r}: {item!r}: expected key=value with key in {sorted(_RANDOM_FIELDS)}")
+        items.append((key, value.strip()))
+    return items
+
+
+def _parse_random_name(text: str) -> dict[str, Any]:
+    """``"random:N=6,obstacles=3,seed=4"`` -> keyword arguments of :func:`random_scenario`.
+
+    Counts and seeds must be written as integers: ``N=3.7`` is an error, not 3 robots.
+    """
+    kwargs: dict[str, Any] = {}
+    with errors_from(f"scenario {text!r}"):
+        for key, value in _split_random_name(text):
+            keyword, low, positive = _RANDOM_FIELDS[key]
+            if low is None:
+                kwargs[keyword] = parse_number(key, value, positive=positive)
+            elif is_range(value):
+                count = len(parse_int_range(key, value, low))
+                raise ValueError(
+                    f"{key}: {value!r} is a range of {count} scenarios; expand the name first "
+                    "(swarm_env.scenario.expand_scenarios) and load each"
+                )
+            else:
+                kwargs[keyword] = parse_int(key, value, low)
     return kwargs
+
+
+def expand_scenarios(name: str) -> list[str]:
+    """The scenario names a name with a range stands for (SPEC section 9).
+
+    ``"random:N=3,obstacles=2,seed=0..99"`` gives the 100 names ``...,seed=0`` to
+    ``...,seed=99`` (inclusive range). One integer field (``N``, ``obstacles``, ``seed``) may
+    carry a range ``A..B``. A name without a range (a built-in name, a path) is returned alone.
+
+    Raises:
+        ValueError: a bad range (``5..2``, ``1..``, a range on a real field, two ranges), or a
+            bad field of the generator name.
+    """
+    if not _is_generator_name(name):
+        return [name]
+    items = _split_random_name(name)
+    ranged = [i for i, (_, value) in enumerate(items) if is_range(value)]
+    if not ranged:
+        _parse_random_name(name)
+        return [name]
+    with errors_from(f"scenario {name!r}"):
+        if len(ranged) > 1:
+            keys = [items[i][0] for i in ranged]
+            raise ValueError(f"{', '.join(keys)}: only one field may carry a range A..B, got {len(keys)}")
+        key, value = items[ranged[0]]
+        low = _RANDOM_FIELDS[key][1]
+        if low is None:
+            raise ValueError(f"{key}: a range A..B needs an integer field (N, obstacles, seed), got {value!r}")
+        values = parse_int_range(key, value, low)
+    names = []
+    for v in values:
+        expanded = list(items)
+        expanded[ranged[0]] = (key, str(v))
+        names.append("random:" + ",".join(f"{k}={x}" for k, x in expanded))
+    _parse_random_name(names[0])  # the other fields, checked once: they are the same in every name
+    return names
 
 
 def random_scenario(
@@ -467,47 +508,29 @@ def random_scenario(
     Raises:
         ValueError: a bad argument, or no layout found (arena too small for the request).
     """
-    if isinstance(n_robots, bool) or not isinstance(n_robots, int) or n_robots < 1:
-        raise ValueError(f"random_scenario: n_robots must be an integer >= 1, got {n_robots!r}")
-    if isinstance(n_obstacles, bool) or not isinstance(n_obstacles, int) or n_obstacles < 0:
-        raise ValueError(f"random_scenario: n_obstacles must be an integer >= 0, got {n_obstacles!r}")
-    if not (arena_size > 0 and math.isfinite(arena_size)):
-        raise ValueError(f"random_scenario: arena_size must be a positive number, got {arena_size!r}")
-    if not (min_spacing >= 0 and math.isfinite(min_spacing)):
-        raise ValueError(f"random_scenario: min_spacing must be >= 0, got {min_spacing!r}")
+    with errors_from("random_scenario"):
+        check_int("n_robots", n_robots, 1)
+        check_int("n_obstacles", n_obstacles, 0)
+        check_int("seed", seed, 0)
+        check_number("arena_size", arena_size, positive=True)
+        check_number("min_spacing", min_spacing)
+        lo_r, hi_r = (check_number(f"obstacle_radius[{i}]", r, positive=True) for i, r in enumerate(obstacle_radius))
+        if lo_r > hi_r:
+            raise ValueError(f"obstacle_radius: expected (low, high) with low <= high, got {obstacle_radius!r}")
     template = load_scenario(base).to_dict()
     rng = np.random.default_rng(seed)
     half = arena_size / 2.0
     r_rob = template["robot"]["radius"]
-    lo_r, hi_r = obstacle_radius
     for _attempt in range(200):
-        radii = rng.uniform(lo_r, hi_r, n_obstacles)
-        centers = rng.uniform(-half * 0.7, half * 0.7, (n_obstacles, 2))
-        if n_obstacles > 1:
-            gaps = np.linalg.norm(centers[:, None] - centers[None], axis=-1) - radii[:, None] - radii[None]
-            np.fill_diagonal(gaps, np.inf)
-            if gaps.min() < 2 * r_rob + min_spacing:
-                continue
-        points = []
-        for _label in ("start", "goal"):
-            chosen: list[np.ndarray] = []
-            for _ in range(2000):
-                if len(chosen) == n_robots:
-                    break
-                p = rng.uniform(-half + r_rob, half - r_rob, 2)
-                if n_obstacles and np.any(np.linalg.norm(centers - p, axis=1) < radii + r_rob + min_spacing):
-                    continue
-                if chosen and np.min(np.linalg.norm(np.array(chosen) - p, axis=1)) < 2 * r_rob + min_spacing:
-                    continue
-                chosen.append(p)
-            points.append(chosen)
-        if all(len(c) == n_robots for c in points):
+        layout = _draw_layout(rng, n_robots, n_obstacles, half, r_rob, min_spacing, (lo_r, hi_r))
+        if layout is not None:
             break
     else:
         raise ValueError(
             f"random_scenario: could not place {n_robots} robots and {n_obstacles} obstacles in a "
             f"{arena_size} m arena with spacing {min_spacing} m; use a larger arena"
         )
+    centers, radii, starts, goals = layout
     headings = rng.uniform(-np.pi, np.pi, n_robots)
     template.update(
         name=f"random:N={n_robots},obstacles={n_obstacles},seed={seed}",
@@ -515,9 +538,56 @@ def random_scenario(
         arena=[-half, half, -half, half],
         robots=[
             {"start": [float(s[0]), float(s[1]), float(h)], "goal": [float(g[0]), float(g[1])]}
-            for s, g, h in zip(points[0], points[1], headings, strict=True)
+            for s, g, h in zip(starts, goals, headings, strict=True)
         ],
         obstacles=[{"center": c.tolist(), "radius": float(r)} for c, r in zip(centers, radii, strict=True)],
         controllers={},
     )
     return scenario_from_dict(template, source=template["name"])
+
+
+def _draw_layout(
+    rng: np.random.Generator,
+    n_robots: int,
+    n_obstacles: int,
+    half: float,
+    r_rob: float,
+    min_spacing: float,
+    obstacle_radius: tuple[float, float],
+) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], list[np.ndarray]] | None:
+    """One rejection-sampling attempt: obstacle centres and radii, starts, goals; ``None`` on failure."""
+    radii = rng.uniform(obstacle_radius[0], obstacle_radius[1], n_obstacles)
+    # Obstacles stay in the inner 70 % of the arena so that robots can pass around them.
+    centers = rng.uniform(-half * 0.7, half * 0.7, (n_obstacles, 2))
+    if n_obstacles > 1:
+        gaps = np.linalg.norm(centers[:, None] - centers[None], axis=-1) - radii[:, None] - radii[None]
+        np.fill_diagonal(gaps, np.inf)
+        if gaps.min() < 2 * r_rob + min_spacing:
+            return None
+    points = [_draw_points(rng, n_robots, centers, radii, half, r_rob, min_spacing) for _label in ("start", "goal")]
+    if any(len(p) < n_robots for p in points):
+        return None
+    return centers, radii, points[0], points[1]
+
+
+def _draw_points(
+    rng: np.random.Generator,
+    count: int,
+    centers: np.ndarray,
+    radii: np.ndarray,
+    half: float,
+    r_rob: float,
+    min_spacing: float,
+) -> list[np.ndarray]:
+    """Up to ``count`` positions (2000 draws at most) clear of the obstacles and of each other."""
+    chosen: list[np.ndarray] = []
+    for _ in range(2000):
+        if len(chosen) == count:
+            break
+        p = rng.uniform(-half + r_rob, half - r_rob, 2)
+        if len(radii) and np.any(np.linalg.norm(centers - p, axis=1) < radii + r_rob + min_spacing):
+            continue
+        if chosen and np.min(np.linalg.norm(np.array(chosen) - p, axis=1)) < 2 * r_rob + min_spacing:
+            continue
+        chosen.append(p)
+    return chosen

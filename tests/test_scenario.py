@@ -1,6 +1,8 @@
 """Scenario files: the built-in thesis scenario, validation of every bad input, the generator."""
 
 import copy
+import json
+import math
 import tomllib
 from pathlib import Path
 
@@ -11,7 +13,7 @@ from hypothesis import strategies as st
 
 from swarm_env import builtin_scenarios, load_scenario, random_scenario
 from swarm_env.geometry import min_clearances
-from swarm_env.scenario import scenario_from_dict
+from swarm_env.scenario import expand_scenarios, scenario_from_dict
 
 THESIS_TEXT = (Path(__file__).parents[1] / "swarm_env" / "scenarios" / "thesis.toml").read_text()
 
@@ -51,6 +53,40 @@ def test_path_and_name_load_the_same(tmp_path):
 
 def _raw() -> dict:
     return copy.deepcopy(tomllib.loads(THESIS_TEXT))
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float) and not math.isfinite(value):
+        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)  # a JSON string is a TOML basic string
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + "}"
+    return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+
+
+def _toml(raw: dict) -> str:
+    """A TOML text that tomllib reads back as ``raw`` (the standard library has no writer)."""
+    lines, tables = [], []
+    for key, value in raw.items():
+        if isinstance(value, dict):
+            tables.append(f"[{key}]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in value.items()))
+        elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+            for item in value:
+                tables.append(f"[[{key}]]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in item.items()))
+        else:
+            lines.append(f"{key} = {_toml_value(value)}\n")
+    return "".join(lines) + "\n".join(tables)
+
+
+def test_the_toml_writer_of_these_tests_is_faithful():
+    raw = _raw()
+    raw["controllers"]["robust"] = {"horizon": 5, "disturbance_bound": [0.0, 0.0068], "prune": False}
+    assert tomllib.loads(_toml(raw)) == raw
 
 
 def _set(raw, path, value):
@@ -104,8 +140,12 @@ BAD_INPUTS = [
 def test_bad_scenario_file_raises_naming_file_field_and_problem(tmp_path, path, value, field, problem):
     raw = _set(_raw(), path, value)
     file = tmp_path / "bad.toml"
-    # write through the dict validator and through a real file where TOML can express the value
-    with pytest.raises(ValueError, match=rf"bad.toml: {field}: .*{problem}"):
+    file.write_text(_toml(raw))
+    message = rf"bad.toml: {field}: .*{problem}"
+    # The same message from a real file and from the dict validator behind it.
+    with pytest.raises(ValueError, match=message):
+        load_scenario(file)
+    with pytest.raises(ValueError, match=message):
         scenario_from_dict(raw, source=str(file))
 
 
@@ -157,3 +197,102 @@ def test_random_names_load_and_bad_names_fail():
         random_scenario(40, 4, seed=0, arena_size=1.0)
     with pytest.raises(ValueError, match="n_robots"):
         random_scenario(0)
+
+
+def _same(a, b) -> None:
+    assert a.to_dict() == b.to_dict()
+    assert a.robot == b.robot and a.disturbance == b.disturbance and a.arena == b.arena
+    for name in ("starts", "goals", "obstacle_centers", "obstacle_radii"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        assert getattr(a, name).dtype == getattr(b, name).dtype
+
+
+@pytest.mark.parametrize(
+    "name", [*builtin_scenarios(), "random:N=1,obstacles=0,seed=3", "random:N=6,obstacles=3,seed=4,arena=5"]
+)
+def test_to_dict_round_trips_through_the_validator_and_a_toml_file(tmp_path, name):
+    s = load_scenario(name)
+    _same(scenario_from_dict(s.to_dict(), source="copy"), s)
+    file = tmp_path / "copy.toml"
+    file.write_text(_toml(s.to_dict()))
+    _same(load_scenario(file), s)
+
+
+@settings(max_examples=20, deadline=None)
+@given(n=st.integers(1, 6), k=st.integers(0, 3), seed=st.integers(0, 10_000))
+def test_random_scenarios_round_trip(n, k, seed):
+    s = random_scenario(n, k, seed=seed).with_overrides(disturbance="additive", distribution="gaussian", heading=0.1)
+    _same(scenario_from_dict(s.to_dict()), s)
+
+
+def test_a_directory_or_an_empty_name_is_a_value_error_naming_it(tmp_path, monkeypatch):
+    with pytest.raises(ValueError, match=rf"scenario '{tmp_path}': {tmp_path} is a directory"):
+        load_scenario(tmp_path)
+    with pytest.raises(ValueError, match=r"scenario '': empty name; expected a built-in name \(.*thesis"):
+        load_scenario("")
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "docs").mkdir()
+    with pytest.raises(ValueError, match=r"scenario 'docs': docs is a directory"):
+        load_scenario("docs")
+    (tmp_path / "thesis").mkdir()  # a built-in name wins over a folder of the same name
+    assert load_scenario("thesis").source.endswith("thesis.toml")
+
+
+@pytest.mark.parametrize(
+    ("name", "field", "value"),
+    [
+        ("random:N=3.7,obstacles=1,seed=2", "N", "3.7"),
+        ("random:N=3,obstacles=1.9,seed=2", "obstacles", "1.9"),
+        ("random:N=3,obstacles=1,seed=2.5", "seed", "2.5"),
+        ("random:N=3.7,obstacles=1.9,seed=2.5", "N", "3.7"),
+    ],
+)
+def test_generator_counts_and_seeds_are_never_truncated(name, field, value):
+    with pytest.raises(ValueError, match=rf"scenario '{name}': {field}: expected an integer, got '{value}'"):
+        load_scenario(name)
+
+
+def test_generator_reals_and_bounds_are_checked():
+    assert load_scenario("random:N=2,obstacles=1,seed=0,arena=5.5").arena == (-2.75, 2.75, -2.75, 2.75)
+    with pytest.raises(ValueError, match="arena: must be > 0, got 0.0"):
+        load_scenario("random:N=2,arena=0")
+    with pytest.raises(ValueError, match="N: must be > 0, got 0"):
+        load_scenario("random:N=0")
+    with pytest.raises(ValueError, match="random_scenario: n_robots: expected an integer, got float 3.7"):
+        random_scenario(3.7)
+    with pytest.raises(ValueError, match="random_scenario: min_spacing: must be >= 0"):
+        random_scenario(2, min_spacing=-0.1)
+
+
+def test_a_range_in_a_generator_name_expands_to_one_name_per_value():
+    names = expand_scenarios("random:N=3,obstacles=2,seed=0..99")
+    assert len(names) == 100 and len(set(names)) == 100
+    assert names[0] == "random:N=3,obstacles=2,seed=0" and names[-1] == "random:N=3,obstacles=2,seed=99"
+    for k in (0, 57, 99):
+        np.testing.assert_array_equal(load_scenario(names[k]).starts, random_scenario(3, 2, seed=k).starts)
+    assert expand_scenarios("random:N=1..3,seed=5") == ["random:N=1,seed=5", "random:N=2,seed=5", "random:N=3,seed=5"]
+    assert expand_scenarios("random:N=3,seed=4") == ["random:N=3,seed=4"]
+    assert expand_scenarios("thesis") == ["thesis"]
+
+
+@pytest.mark.parametrize(
+    ("name", "problem"),
+    [
+        ("random:N=3,seed=5..2", r"seed: empty range, the start 5 is above the end 2"),
+        ("random:N=3,seed=1..", r"seed: expected a range A..B with both ends, got '1..'"),
+        ("random:N=3,seed=a..4", r"seed: expected an integer, got 'a'"),
+        ("random:N=0..2,seed=1", r"N: must be > 0, got 0"),
+        ("random:N=1..2,seed=0..3", r"N, seed: only one field may carry a range"),
+        ("random:N=3,arena=3..5", r"arena: a range A..B needs an integer field"),
+        ("random:N=3.5,seed=0..3", r"N: expected an integer, got '3.5'"),
+        ("random:size=3,seed=0..3", r"'size=3': expected key=value"),
+    ],
+)
+def test_bad_ranges_are_value_errors(name, problem):
+    with pytest.raises(ValueError, match=problem):
+        expand_scenarios(name)
+
+
+def test_loading_a_name_with_a_range_says_to_expand_it():
+    with pytest.raises(ValueError, match=r"seed: '0..99' is a range of 100 scenarios; expand the name first"):
+        load_scenario("random:N=3,obstacles=2,seed=0..99")
