@@ -180,7 +180,7 @@ def test_swarm_eval_console_script_runs_as_a_user_would(tmp_path):
 def test_controller_lists_expand_all_once_in_order():
     from swarm_env.evaluation.cli import _controller_names
 
-    ours = ["greedy", "nominal", "robust", "stochastic", "tube"]  # ppo takes an argument: not in 'all'
+    ours = ["greedy", "nominal", "random", "robust", "stochastic", "tube"]  # ppo takes an argument: not in all
     assert _controller_names("all") == ours
     assert _controller_names("tube,all,ppo:run/model.zip") == ["tube"] + ours[:-1] + ["ppo:run/model.zip"]
     with pytest.raises(ValueError, match="controller"):

@@ -132,6 +132,13 @@ class Controller(ABC):
         self.stats = ControllerStats()
         self.last_plan = None
 
+    def seed(self, seed: int) -> None:  # noqa: B027 - an optional hook, a no-op unless overridden
+        """Seed the controller's own randomness for an episode (the runner passes the episode's seed).
+
+        Called after :meth:`reset`. Deterministic controllers ignore it; a stochastic policy
+        draws from a generator seeded here, so an episode is reproducible in any worker.
+        """
+
     @abstractmethod
     def plan(self, poses: np.ndarray) -> Plan:
         """Solve the control problem at ``poses`` (``(N, 3)``, as ``env.state()``)."""

@@ -121,6 +121,7 @@ def run_episode(
     env = parallel_env(scenario, collision="continue", max_steps=scenario.max_steps if max_steps is None else max_steps)
     env.reset(seed=seed)
     controller.reset()
+    controller.seed(seed)
     meter = _Meter(scenario, getattr(getattr(controller, "settings", None), "faces", 8))
     poses = env.poses
     trajectory = [poses]
