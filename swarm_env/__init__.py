@@ -23,3 +23,6 @@ __all__ = [
     "load_scenario",
     "random_scenario",
 ]
+
+# Gymnasium's way: importing the package registers its env id (gymnasium.make("swarm_env/Parking-v0")).
+__import__("swarm_env.gym_env").gym_env.register()
