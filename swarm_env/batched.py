@@ -100,6 +100,7 @@ class BatchedParking:
         self.autoreset = bool(autoreset)
         robot = self.scenario.robot
         self._v, self._omega = robot.v, robot.omega
+        self._dt = np.array(self.scenario.dt)  # 0-d: a Python float is converted at every call
         self._n_motions = robot.n_motions
         self._max_steps = np.array(self.scenario.max_steps)  # 0-d: compared at every step
         self._disturbance = self.scenario.disturbance
@@ -224,21 +225,35 @@ class BatchedParking:
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
         """:meth:`step` for an int ``(B, N)`` array already validated, on running episodes."""
-        v, omega = self._v.take(actions), self._omega.take(actions)
+        return self.step_speeds(self._v.take(actions), self._omega.take(actions))
+
+    def speeds(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(v, omega)``, ``(B, N)`` each, of the motions ``actions`` (valid indices)."""
+        return self._v.take(actions), self._omega.take(actions)
+
+    def step_speeds(
+        self, v: np.ndarray, omega: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        """:meth:`step_unchecked` given the speeds ``(B, N)`` of the applied motions (:meth:`speeds`).
+
+        The single-episode env looks its joint motions' speeds up once and steps through here.
+        """
+        task, poses = self.task, self.poses
         if self._noisy:
-            moved = disturbed_step(self.poses, v, omega, self.scenario.dt, self._disturbance, self._draw())
+            moved = disturbed_step(poses, v, omega, self._dt, self._disturbance, self._draw())
         else:  # what disturbed_step does without a disturbance, minus a call and a check
-            moved = nominal_step(self.poses, v, omega, self.scenario.dt)
+            moved = nominal_step(poses, v, omega, self._dt)
         # Wrapped headings keep sin and cos on numpy's fast path (several times slower for
         # the hundreds of radians a spinning robot accumulates) and the state readable.
-        moved[..., 2] = wrap_angle(moved[..., 2])
+        heading = moved[..., 2]
+        heading[...] = wrap_angle(heading)
         np.copyto(self._stored, moved.transpose(2, 0, 1))
         self.episode_steps += self._one_step  # an array of ones: no scalar conversion
-        previous, m = self._measured, self.task.measure(self.poses)
+        previous, m = self._measured, task.measure(poses)
         self._measured = m
-        rewards = self.task.reward(previous, m)
-        terminated, truncated = self.task.episode_end(m, self.episode_steps, self._max_steps)
-        obs = self.task.observe(self.poses, m)
+        rewards = task.reward(previous, m)
+        terminated, truncated = task.episode_end(m, self.episode_steps, self._max_steps)
+        obs = task.observe(poses, m)
         infos: dict[str, np.ndarray] = {
             "pose": moved,
             "distance": m.distance,
@@ -251,7 +266,7 @@ class BatchedParking:
                 infos["final_obs"] = np.where(done[:, None, None], obs, np.float32(0.0))
                 infos["_final_obs"] = done
                 self._restart(done)
-                first = self.task.observe(self.poses, self._measured)
+                first = task.observe(poses, self._measured)
                 obs = np.where(done[:, None, None], first, obs)
             else:
                 self._ended |= done

@@ -24,6 +24,9 @@ from swarm_env.scenario import Scenario
 from swarm_env.task import ObservationBounds, observation_space, observation_table, resolve, state_space, state_table
 
 RENDER_MODES = ("human", "rgb_array")
+#: Joint motions whose speeds are kept (a lookup costs less than building and indexing an
+#: action array; M ** N joint motions exist, only the ones used are stored).
+SPEED_CACHE = 4096
 _INTEGER_TYPES = (int, np.integer)
 
 
@@ -160,6 +163,7 @@ class ParkingEnv(ParallelEnv):
         self.action_spaces = dict.fromkeys(self.possible_agents, self._action_space)
         self._build_spaces()
         self._goals = resolved.goals.copy()
+        self._speeds: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
         self._trail: list[np.ndarray] = []
         self._canvas: Any = None
         self._window: Any = None
@@ -259,7 +263,15 @@ class ParkingEnv(ParallelEnv):
             if type(motion) is not int or not 0 <= motion < n_motions:
                 motions = self._coerce(actions)
                 break
-        obs, rewards, terminated, truncated, info = self._sim.step_unchecked(np.array([motions], dtype=np.int64))
+        key = tuple(motions)  # plain ints by now: bools and floats were refused above
+        speeds = self._speeds.get(key)
+        if speeds is None:
+            speeds = self._sim.speeds(np.array([motions], dtype=np.int64))
+            for array in speeds:
+                array.setflags(write=False)
+            if len(self._speeds) < SPEED_CACHE:
+                self._speeds[key] = speeds
+        obs, rewards, terminated, truncated, info = self._sim.step_speeds(*speeds)
         poses = info["pose"][0]
         done_t, done_tr = bool(terminated[0]), bool(truncated[0])
         result = (
