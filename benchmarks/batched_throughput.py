@@ -6,9 +6,11 @@ with random continuous actions drawn beforehand, torch on one CPU thread (numpy 
 one thread too). Rounds alternate between the two in the same run; the best round of each is
 kept (the least disturbed by other load) and the ratio printed per ``B``.
 
+A missing peer (``vmas==1.5.2``, the bench extra) fails the run: a figure alone says nothing.
+
 Run (peers in their own venv, see benchmarks/README.md)::
 
-    /work/bench-venv/bin/python benchmarks/batched_throughput.py
+    .bench/bin/python benchmarks/batched_throughput.py
 """
 
 from __future__ import annotations
@@ -43,13 +45,14 @@ def _ours(num_envs: int, disturbance: str) -> tuple[Callable[[int], None], int]:
     return (lambda k: sim.step(actions[k])), num_envs * sim.n_robots
 
 
-def _vmas(num_envs: int) -> tuple[Callable[[int], None], int] | None:
+def _vmas(num_envs: int) -> tuple[Callable[[int], None], int]:
     try:
         import torch
         import vmas
     except ImportError as err:
-        print(f"VMAS unavailable ({err}); install the bench extra in its own venv (benchmarks/README.md)")
-        return None
+        raise SystemExit(
+            f"VMAS missing ({err}): install the bench extra (vmas==1.5.2) in its own venv, see benchmarks/README.md"
+        ) from None
     torch.set_num_threads(1)
     env = vmas.make_env("diff_drive", num_envs=num_envs, device="cpu", continuous_actions=True, seed=0)
     env.reset()
@@ -71,18 +74,13 @@ def main(argv: list[str] | None = None) -> None:
     header = f"{'B':>6} {'ours, no noise':>16} {'ours, gaussian':>16} {'VMAS diff_drive':>16} {'ratio':>8}"
     print(header + "   (robot-steps/s)")
     for num_envs in args.batches:
-        runners = {"none": _ours(num_envs, "none"), "gaussian": _ours(num_envs, "gaussian")}
-        peer = _vmas(num_envs)
-        if peer is not None:
-            runners["vmas"] = peer
+        runners = {"none": _ours(num_envs, "none"), "gaussian": _ours(num_envs, "gaussian"), "vmas": _vmas(num_envs)}
         best = dict.fromkeys(runners, 0.0)
         for _ in range(args.rounds):
             for name, (step, robots) in runners.items():
                 best[name] = max(best[name], _rate(step, robots, args.seconds))
-        vmas_rate = best.get("vmas")
-        ratio = f"{best['none'] / vmas_rate:7.1f}x" if vmas_rate else "     n/a"
-        vmas_text = f"{vmas_rate:16,.0f}" if vmas_rate else f"{'unavailable':>16}"
-        print(f"{num_envs:>6} {best['none']:16,.0f} {best['gaussian']:16,.0f} {vmas_text} {ratio}")
+        ratio = best["none"] / best["vmas"]
+        print(f"{num_envs:>6} {best['none']:16,.0f} {best['gaussian']:16,.0f} {best['vmas']:16,.0f} {ratio:7.1f}x")
     print("target: ratio >= 3x at B = 1024")
 
 

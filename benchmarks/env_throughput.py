@@ -4,9 +4,11 @@ Both envs step with random actions drawn beforehand (so the timing is the env's 
 the sampler), without resets (no episode ends within the timed steps), in alternating rounds
 of the same run; the best round of each is compared (the least disturbed by other load).
 
+A missing peer (``mpe2==1.1.1``, the bench extra) fails the run: a figure alone says nothing.
+
 Run (peers in their own venv, see benchmarks/README.md)::
 
-    /work/bench-venv/bin/python benchmarks/env_throughput.py
+    .bench/bin/python benchmarks/env_throughput.py
 """
 
 from __future__ import annotations
@@ -44,12 +46,13 @@ def _ours(n_steps: int) -> tuple[Callable[[], float], str]:
     return (lambda: _timed_steps(env, actions)), "swarm_env parking_v0 (thesis, N=3)"
 
 
-def _mpe2(n_steps: int) -> tuple[Callable[[], float], str] | None:
+def _mpe2(n_steps: int) -> tuple[Callable[[], float], str]:
     try:
         from mpe2 import simple_spread_v3
     except ImportError as err:
-        print(f"MPE2 unavailable ({err}); install the bench extra in its own venv (benchmarks/README.md)")
-        return None
+        raise SystemExit(
+            f"MPE2 missing ({err}): install the bench extra (mpe2==1.1.1) in its own venv, see benchmarks/README.md"
+        ) from None
     env = simple_spread_v3.parallel_env(N=3, max_cycles=10**9, continuous_actions=False)
     env.reset(seed=0)
     actions = _random_actions(env, n_steps, 0)
@@ -62,18 +65,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--rounds", type=int, default=5, help="alternating rounds per env")
     args = parser.parse_args(argv)
     print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}")
-    runners = [_ours(args.steps)]
-    peer = _mpe2(args.steps)
-    if peer is not None:
-        runners.append(peer)
+    runners = [_ours(args.steps), _mpe2(args.steps)]
     best = [0.0] * len(runners)
     for _ in range(args.rounds):
         for k, (run, _name) in enumerate(runners):
             best[k] = max(best[k], run())
     for (_run, name), rate in zip(runners, best, strict=True):
         print(f"{name:40s} {rate:12,.0f} steps/s")
-    if peer is not None:
-        print(f"ratio swarm_env / MPE2: {best[0] / best[1]:.1f}x (target >= 5x)")
+    print(f"ratio swarm_env / MPE2: {best[0] / best[1]:.1f}x (target >= 6x)")
 
 
 if __name__ == "__main__":

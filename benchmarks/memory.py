@@ -7,7 +7,7 @@ the number of robots.
 
 Run::
 
-    /work/bench-venv/bin/python benchmarks/memory.py
+    .bench/bin/python benchmarks/memory.py
 """
 
 from __future__ import annotations

@@ -2,14 +2,17 @@
 # Every benchmark from a fresh checkout, in one command: bash benchmarks/run_all.sh
 # The peers (MPE2, VMAS) go into their own venv .bench, never into the main one: mpe2 pulls
 # pygame-ce, which overwrites pygame. torch's CPU wheel first (an unpinned torch is CUDA).
+# The bench extra pins the peers (mpe2==1.1.1, vmas==1.5.2); a benchmark whose peer is
+# missing exits non-zero, and so does this script (set -e).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [ ! -x .bench/bin/python ]; then
   python3 -m venv .bench
   .bench/bin/pip install -q --upgrade pip
   .bench/bin/pip install -q torch==2.13.0
-  .bench/bin/pip install -q -e '.[bench,rl]'
 fi
+# Every run: a .bench made before the pins gets the pinned peers (a no-op when it has them).
+.bench/bin/pip install -q -e '.[bench,rl]'
 for script in env_throughput batched_throughput memory mpc_solve_time tube_solve_time train_throughput; do
   echo "== benchmarks/${script}.py"
   .bench/bin/python "benchmarks/${script}.py"
