@@ -7,7 +7,8 @@ controller flags from every registered controller's ``settings_class``; ``swarm-
 whole parser from its settings dataclass.
 
 Supported field types: ``bool`` (``--x/--no-x``), ``int``, ``float``, ``str``, ``Literal[...]``
-(choices), each optionally ``| None``, and ``float | tuple[float, ...]`` (one or more values).
+(choices), each optionally ``| None``, ``tuple[float, ...]`` (one or more values) and
+``float | tuple[float, ...]`` (one value stays a number, several make a tuple).
 """
 
 from __future__ import annotations
@@ -79,6 +80,10 @@ def argument_options(cls: type, name: str) -> dict[str, Any]:
         return {"type": scalars[0]}
     if len(scalars) == 1 and len(tuples) == 1 and len(args) == 2:
         return {"type": scalars[0], "nargs": "+", "finish": _per_value_tuple(scalars[0])}
+    if not scalars and len(tuples) == 1 and len(args) == 1:
+        inner = [a for a in typing.get_args(tuples[0]) if a is not Ellipsis]
+        if len(inner) == 1 and inner[0] in _SCALARS:
+            return {"type": inner[0], "nargs": "+", "finish": tuple}
     raise TypeError(f"{cls.__name__}.{name}: no command-line form for type {hint!r}")
 
 
