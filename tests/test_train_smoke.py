@@ -1,5 +1,6 @@
 """``swarm-train`` end to end: a short run as a subprocess, then ``swarm-eval --controller ppo:...``."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -48,6 +49,8 @@ def trained(tmp_path_factory) -> Path:
         "1",
         "--eval-max-steps",
         "40",
+        "--eval-random",
+        "2",
         "--checkpoint-every",
         "1536",
         "--no-progress",
@@ -94,6 +97,8 @@ def test_swarm_eval_runs_the_trained_policy(trained, tmp_path):
         "--json",
         str(out),
         "--no-progress",
+        "--workers",
+        "1",
     )
     assert result.returncode == 0, result.stderr
     payload = json.loads(out.read_text())
@@ -178,3 +183,101 @@ def test_swarm_eval_says_a_directory_is_not_a_model():
     assert result.stderr.strip().splitlines() == [
         "swarm-eval: error: model: 'docs' is a directory; expected a model.zip (swarm-train writes DIR/model.zip)"
     ]
+
+
+def test_help_shows_every_default_once():
+    from train.ppo import TrainSettings, build_parser
+
+    text = build_parser().format_help()
+    fields = [f for f in dataclasses.fields(TrainSettings)]
+    assert text.count("(default:") == len(fields)
+    assert "(default: None)" not in text and "(default: ...)" not in text
+    assert "(default: 2000000)" in text and "(default: on)" in text and "{none,random}" in text
+
+
+#: Run swarm-train as if package HIDDEN were not installed: a finder ahead of all others refuses it.
+WITHOUT = """
+import importlib.abc, sys
+
+class Missing(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.partition(".")[0] == HIDDEN:
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+
+sys.meta_path.insert(0, Missing())
+from train.ppo import main
+raise SystemExit(main(["--out", OUT, "--timesteps", "10"]))
+"""
+
+
+def test_missing_rl_extra_is_one_line_naming_it(tmp_path):
+    for module in ("stable_baselines3", "torch", "tensorboard"):
+        out = tmp_path / f"run_{module}"
+        result = _run("-c", f"HIDDEN, OUT = {module!r}, {str(out)!r}\n" + WITHOUT)
+        assert result.returncode == 2, result.stderr
+        assert result.stderr.strip().splitlines() == [
+            f"swarm-train: error: {module!r} is not installed; install the rl extra: "
+            "pip install torch==2.13.0 && pip install -e '.[rl]'"
+        ]
+        assert not out.exists()
+
+
+def test_failed_run_leaves_no_output_folder(tmp_path, capsys):
+    import torch
+
+    from train.ppo import main
+
+    threads = torch.get_num_threads()
+    try:
+        out = tmp_path / "never"
+        assert main(["--scenario", "no-such-scenario", "--out", str(out), "--no-progress"]) == 2
+        assert "no-such-scenario" in capsys.readouterr().err and not out.exists()
+        assert main(["--disturbance", "wind", "--out", str(out), "--no-progress"]) == 2
+        assert "disturbance: unknown kind 'wind'" in capsys.readouterr().err and not out.exists()
+        assert main(["--train-max-steps", "0", "--out", str(out)]) == 2
+        assert "train_max_steps: must be > 0" in capsys.readouterr().err and not out.exists()
+        a_file = tmp_path / "file"
+        a_file.write_text("")
+        assert main(["--out", str(a_file), "--timesteps", "10", "--no-progress", "--eval-random", "0"]) == 2
+        assert "exists and is not a directory" in capsys.readouterr().err
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _panel_texts(ax) -> list[str]:
+    return [t.get_text() for t in ax.texts]
+
+
+def test_learning_curve_of_a_short_run_has_no_empty_panel_and_names_the_scenario(trained):
+    from train.monitoring import draw_learning_curve, read_scalars
+
+    scalars = read_scalars(trained / "tb")
+    fig = draw_learning_curve(scalars, scenario="thesis", held_out=2)
+    ret, episodes, evaluation = fig.axes
+    # 3072 robot-steps of 1500-step episodes: no training episode ended, and the panels say so.
+    assert "rollout/ep_rew_mean" not in scalars
+    for ax in (ret, episodes):
+        assert not ax.lines and _panel_texts(ax) == ["no training episode ended yet"]
+    labels = [t.get_text() for t in evaluation.get_legend().get_texts()]
+    assert labels == [
+        "success, thesis",
+        "collision, thesis",
+        "success, 2 held-out random layouts",
+        "collision, 2 held-out random layouts",
+    ]
+    # Every panel spans the run, not matplotlib's 0..1 of an empty axis.
+    for ax in fig.axes:
+        assert ax.get_xlim()[1] >= 3072
+
+
+def test_learning_curve_draws_a_single_evaluation_as_a_visible_point():
+    from train.monitoring import draw_learning_curve
+
+    fig = draw_learning_curve({"charts/eval_success_rate": ([1500], [0.5])}, scenario="swap")
+    evaluation = fig.axes[2]
+    (line,) = evaluation.lines
+    assert line.get_marker() == "o" and list(line.get_xdata()) == [1500]
+    assert [t.get_text() for t in evaluation.get_legend().get_texts()] == ["success, swap"]
+    assert all(_panel_texts(ax) == ["no training episode ended yet"] for ax in fig.axes[:2])
+    empty = draw_learning_curve({})
+    assert _panel_texts(empty.axes[2]) == ["no evaluation yet"]

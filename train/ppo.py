@@ -1,9 +1,12 @@
 """``swarm-train``: PPO (stable-baselines3) with one policy shared by all robots.
 
-Read top to bottom, CleanRL style: the settings dataclass (its fields are the flags), the
-callbacks (progress bar, training-episode charts, periodic evaluation with the shared
-evaluator), then :func:`main`, which builds the adapter, trains, checkpoints and saves
-``DIR/model.zip`` and ``DIR/settings.json``.
+Read top to bottom, CleanRL style: the settings dataclass (its fields are the flags, their
+docstrings the help, :mod:`swarm_env.evaluation.flags`), the pieces of a run (adapter, model,
+callbacks from :mod:`train.monitoring`, the record), then :func:`main`, which trains,
+checkpoints and saves ``DIR/model.zip``, ``DIR/settings.json`` and ``DIR/learning_curve.png``.
+
+This module imports torch and stable-baselines3 (the ``rl`` extra) only when a run starts, so
+that ``swarm-train --help`` works without them and a missing extra is one line naming it.
 
 Example::
 
@@ -20,277 +23,164 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import shutil
 import sys
 import time
-from dataclasses import dataclass, field
+import typing
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal
 
-import numpy as np
-import torch
-from stable_baselines3 import PPO
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
-from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
-from tqdm.auto import tqdm
-
-from swarm_env.evaluation.runner import evaluate, summarize
+from swarm_env.disturbances import disturbance_kinds
+from swarm_env.evaluation.flags import add_dataclass_arguments, dataclass_from_args
 from swarm_env.scenario import Scenario, load_scenario
-from train.adapter import ParkingVecEnv, RandomScenarios, held_out_scenarios
-from train.policy import GoalFeatures, PPOController
+from swarm_env.validation import check_choice, check_int, check_number
 
-ALGORITHMS = ("ppo",)
-CURRICULA = ("none", "random")
+if TYPE_CHECKING:
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import VecEnv
 
+    from train.adapter import ParkingVecEnv
+    from train.monitoring import SharedEvaluation
 
-def _flag(default: Any, help: str, **extra: Any) -> Any:  # noqa: A002 - argparse's own word
-    return field(default=default, metadata={"help": help, **extra})
+Algorithm = Literal["ppo"]
+Curriculum = Literal["none", "random"]
+ALGORITHMS: tuple[str, ...] = typing.get_args(Algorithm)
+CURRICULA: tuple[str, ...] = typing.get_args(Curriculum)
+
+#: Top-level modules of the ``rl`` extra, and how to install it (torch's CPU wheel first).
+RL_MODULES = ("torch", "stable_baselines3", "tensorboard")
+RL_INSTALL = "pip install torch==2.13.0 && pip install -e '.[rl]'"
 
 
 @dataclass(frozen=True)
 class TrainSettings:
-    """Everything a training run depends on; each field is a ``--flag`` (``_`` -> ``-``)."""
+    """Everything a training run depends on; each field is a ``--flag`` (``_`` -> ``-``), its docstring the help."""
 
-    out: str = _flag("", "output directory: model.zip, settings.json, tb/ logs, checkpoints/", required=True)
-    algo: str = _flag("ppo", "RL algorithm; only 'ppo' is implemented", choices=ALGORITHMS)
-    scenario: str = _flag("thesis", "training and evaluation scenario: built-in name, TOML path or random:...")
-    timesteps: int = _flag(2_000_000, "total robot-steps of experience (SB3 total_timesteps)")
-    seed: int = _flag(0, "seeds torch, the action sampler, every episode copy and the curriculum")
-    n_envs: int = _flag(16, "episode copies stepped together; SB3 sees n_envs * N sub-environments")
-    curriculum: str = _flag("none", "'random': each copy's scenario drawn from the generator", choices=CURRICULA)
-    curriculum_max_obstacles: int = _flag(3, "curriculum: most obstacles of a random scenario (fewest: 0)")
-    curriculum_arena: float = _flag(4.0, "curriculum: side of the random arena (m)")
-    curriculum_mix: float = _flag(0.0, "curriculum: probability that a copy draws --scenario instead of a random one")
-    disturbance: str | None = _flag(None, "override the disturbance kind (training and evaluation)")
-    magnitude: float | None = _flag(None, "override the disturbance magnitude")
-    train_max_steps: int | None = _flag(None, "episode length in training (default: the scenario's max_steps)")
-    n_steps: int = _flag(256, "PPO rollout length per sub-environment")
-    batch_size: int = _flag(1024, "PPO minibatch size")
-    n_epochs: int = _flag(5, "PPO epochs per rollout")
-    learning_rate: float = _flag(3e-4, "Adam learning rate (linearly annealed to 0 when --anneal-lr)")
-    anneal_lr: bool = _flag(True, "anneal the learning rate linearly to 0")
-    gamma: float = _flag(0.99, "discount factor")
-    gae_lambda: float = _flag(0.95, "GAE lambda")
-    clip_range: float = _flag(0.2, "PPO clipping parameter")
-    ent_coef: float = _flag(0.01, "entropy bonus coefficient")
-    vf_coef: float = _flag(0.5, "value loss coefficient")
-    max_grad_norm: float = _flag(0.5, "gradient clipping norm")
-    net_arch: str = _flag("64,64", "hidden layer sizes of the policy and value MLPs, comma separated")
-    goal_features: bool = _flag(True, "add the goal's unit direction and log-distance to the network input")
-    normalize_reward: bool = _flag(True, "scale rewards by a running std of the return (VecNormalize, rewards only)")
-    eval_every: int = _flag(200_000, "robot-steps between evaluations with the shared evaluator (0: only at the end)")
-    eval_episodes: int = _flag(2, "episodes per evaluation (seeds 0, 1, ...)")
-    eval_random: int = _flag(0, "also evaluate on this many held-out random scenarios (N of --scenario, 2 obstacles)")
-    eval_max_steps: int | None = _flag(None, "episode cap of the evaluations (default: the scenario's max_steps)")
-    checkpoint_every: int = _flag(500_000, "robot-steps between checkpoints in DIR/checkpoints (0: none)")
-    progress: bool = _flag(True, "show a progress bar")
+    out: str
+    """output directory: model.zip, settings.json, learning_curve.png, tb/ logs, checkpoints/"""
+    algo: Algorithm = "ppo"
+    """RL algorithm; only ppo is implemented"""
+    scenario: str = "thesis"
+    """training and evaluation scenario: built-in name, TOML path or random:..."""
+    timesteps: int = 2_000_000
+    """total robot-steps of experience (SB3 total_timesteps, rounded up to whole rollouts)"""
+    seed: int = 0
+    """seeds torch, the action sampler, every episode copy and the curriculum"""
+    n_envs: int = 16
+    """episode copies stepped together; SB3 sees n_envs * N sub-environments"""
+    curriculum: Curriculum = "none"
+    """random: each copy's scenario drawn from the generator, redrawn at every episode end"""
+    curriculum_max_obstacles: int = 3
+    """curriculum: most obstacles of a random scenario (fewest: 0)"""
+    curriculum_arena: float = 4.0
+    """curriculum: side of the random arena (m)"""
+    curriculum_mix: float = 0.0
+    """curriculum: probability that a copy draws --scenario instead of a random one"""
+    disturbance: str | None = None
+    """override the disturbance kind (none, multiplicative, additive, ...) in training and evaluation;
+    unset: the scenario's"""
+    magnitude: float | None = None
+    """override the disturbance magnitude; unset: the scenario's"""
+    train_max_steps: int | None = None
+    """episode length in training; unset: the scenario's max_steps"""
+    n_steps: int = 256
+    """PPO rollout length per sub-environment"""
+    batch_size: int = 1024
+    """PPO minibatch size"""
+    n_epochs: int = 5
+    """PPO epochs per rollout"""
+    learning_rate: float = 3e-4
+    """Adam learning rate (annealed linearly to 0 with --anneal-lr)"""
+    anneal_lr: bool = True
+    """anneal the learning rate linearly to 0"""
+    gamma: float = 0.99
+    """discount factor"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    clip_range: float = 0.2
+    """PPO clipping parameter"""
+    ent_coef: float = 0.01
+    """entropy bonus coefficient"""
+    vf_coef: float = 0.5
+    """value loss coefficient"""
+    max_grad_norm: float = 0.5
+    """gradient clipping norm"""
+    net_arch: str = "64,64"
+    """hidden layer sizes of the policy and value MLPs, comma separated"""
+    goal_features: bool = True
+    """add the goal's unit direction and log-distance to the network input"""
+    normalize_reward: bool = True
+    """scale rewards by a running std of the return (VecNormalize, rewards only)"""
+    eval_every: int = 500_000
+    """robot-steps between evaluations with the shared evaluator (0: only at the end)"""
+    eval_episodes: int = 2
+    """episodes per evaluation on --scenario (seeds 0, 1, ...)"""
+    eval_random: int = 50
+    """held-out random layouts (N of --scenario, 2 obstacles, one episode each) per evaluation (0: none)
+
+    Fifty, so that a collision rate moves in steps of 2 %, not 20 %. Each costs one episode of
+    up to max_steps (about 1.6 s for 1,500 steps of an untrained policy here).
+    """
+    eval_max_steps: int | None = None
+    """episode cap of the evaluations; unset: the scenario's max_steps"""
+    checkpoint_every: int = 500_000
+    """robot-steps between checkpoints in DIR/checkpoints (0: none)"""
+    progress: bool = True
+    """show a progress bar"""
 
     def __post_init__(self) -> None:
-        if self.algo not in ALGORITHMS:
-            raise ValueError(f"algo: only {ALGORITHMS} is implemented, got {self.algo!r}")
-        if self.curriculum not in CURRICULA:
-            raise ValueError(f"curriculum: expected one of {CURRICULA}, got {self.curriculum!r}")
+        check_choice("algo", self.algo, ALGORITHMS)
+        check_choice("curriculum", self.curriculum, CURRICULA)
+        if self.disturbance is not None:
+            check_choice("disturbance", self.disturbance, disturbance_kinds(), "kind")
         if not self.out:
-            raise ValueError("out: an output directory is required")
+            raise ValueError("out: an output directory is required, got ''")
         for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "eval_episodes"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name}: must be >= 1, got {getattr(self, name)!r}")
+            check_int(name, getattr(self, name), 1)
         for name in ("eval_every", "checkpoint_every", "seed", "curriculum_max_obstacles", "eval_random"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
+            check_int(name, getattr(self, name), 0)
+        for name in ("train_max_steps", "eval_max_steps"):
+            if getattr(self, name) is not None:
+                check_int(name, getattr(self, name), 1)
+        for name in ("curriculum_arena", "learning_rate", "clip_range", "max_grad_norm"):
+            check_number(name, getattr(self, name), positive=True)
+        for name in ("curriculum_mix", "gamma", "gae_lambda"):
+            if not 0.0 <= check_number(name, getattr(self, name)) <= 1.0:
+                raise ValueError(f"{name}: expected a number in [0, 1], got {getattr(self, name)!r}")
         if not all(part.strip().isdigit() and int(part) > 0 for part in self.net_arch.split(",")):
             raise ValueError(f"net_arch: expected comma-separated positive sizes, got {self.net_arch!r}")
 
     @property
     def hidden(self) -> list[int]:
+        """Hidden layer sizes from :attr:`net_arch`."""
         return [int(part) for part in self.net_arch.split(",")]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The flags of :class:`TrainSettings`, with the field metadata as help."""
-    parser = argparse.ArgumentParser(prog="swarm-train", description=__doc__.splitlines()[0])
-    for f in dataclasses.fields(TrainSettings):
-        flag = "--" + f.name.replace("_", "-")
-        meta = dict(f.metadata)
-        help_text = meta.pop("help")
-        if f.type in ("bool", bool):
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default, help=help_text)
-            continue
-        kind = {"int": int, "float": float, "str": str}.get(str(f.type).split(" ")[0], str)
-        if "None" in str(f.type):
-            kind = {"int | None": int, "float | None": float, "str | None": str}[str(f.type)]
-        if not meta.get("required"):
-            help_text += f" (default: {f.default})"
-        parser.add_argument(flag, type=kind, default=f.default, help=help_text, **meta)
+    """The flags of :class:`TrainSettings` (:func:`swarm_env.evaluation.flags.add_dataclass_arguments`)."""
+    parser = argparse.ArgumentParser(
+        prog="swarm-train", description="PPO (stable-baselines3) with one policy shared by all robots."
+    )
+    add_dataclass_arguments(parser, TrainSettings)
     return parser
 
 
-# --------------------------------------------------------------------------- callbacks
+# --------------------------------------------------------------------------- the pieces of a run
 
 
-class ProgressBar(BaseCallback):
-    """A tqdm bar over robot-steps (SB3's own bar needs ``rich``, not a dependency here)."""
-
-    def __init__(self, total: int) -> None:
-        super().__init__()
-        self.total = total
-        self.bar: tqdm | None = None
-
-    def _on_training_start(self) -> None:
-        self.bar = tqdm(total=self.total, unit="robot-step", unit_scale=True, desc="swarm-train", smoothing=0.05)
-
-    def _on_step(self) -> bool:
-        assert self.bar is not None
-        self.bar.update(self.training_env.num_envs)
-        return True
-
-    def _on_training_end(self) -> None:
-        assert self.bar is not None
-        self.bar.close()
-
-
-class EpisodeCharts(BaseCallback):
-    """``charts/train_parked_fraction`` and ``charts/train_collision_rate`` over ended training episodes."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.parked: list[float] = []
-        self.collided: list[float] = []
-
-    def _on_step(self) -> bool:
-        dones, infos = self.locals["dones"], self.locals["infos"]
-        for k in np.flatnonzero(dones):
-            self.parked.append(float(infos[k]["parked"]))
-            self.collided.append(float(infos[k]["collided"]))
-        return True
-
-    def _on_rollout_end(self) -> None:
-        if self.parked:
-            self.logger.record("charts/train_parked_fraction", float(np.mean(self.parked)))
-            self.logger.record("charts/train_collision_rate", float(np.mean(self.collided)))
-            self.parked, self.collided = [], []
-
-
-class SharedEvaluation(BaseCallback):
-    """Every ``every`` robot-steps: the current policy through :func:`swarm_env.evaluation.runner.evaluate`.
-
-    Logs ``charts/eval_success_rate``, ``charts/eval_collision_rate``,
-    ``charts/eval_parked_fraction`` (robots within tolerance at the end) and
-    ``charts/eval_final_distance`` (mean, m); with held-out random scenarios, the same under
-    ``charts/eval_random_...`` (one episode each).
-    """
-
-    def __init__(
-        self, scenario: Scenario, every: int, episodes: int, max_steps: int | None, held_out: list[Scenario]
-    ) -> None:
-        super().__init__()
-        self.scenario = scenario
-        self.held_out = held_out
-        self.every = every
-        self.episodes = episodes
-        self.max_steps = max_steps
-        self.next_at = every if every else None
-        self.history: list[dict[str, Any]] = []
-
-    def _on_step(self) -> bool:
-        if self.next_at is not None and self.num_timesteps >= self.next_at:
-            self.next_at += self.every
-            self.run()
-        return True
-
-    def _measure(self, scenarios: list[Scenario], episodes: int) -> dict[str, float]:
-        records = []
-        for scenario in scenarios:
-            controller = PPOController(scenario, model=self.model)
-            result, _ = evaluate(
-                controller, scenario, episodes=episodes, seed=0, max_steps=self.max_steps, show_progress=False
-            )
-            records += result["episodes"]
-        distances = np.concatenate([e["final_distance"] for e in records])
-        summary = summarize(records)
-        return {
-            "success_rate": float(summary["success_rate"]),
-            "collision_rate": float(summary["collision_rate"]),
-            "parked_fraction": float(np.mean(distances <= self.scenario.goal_tolerance)),
-            "final_distance": float(distances.mean()),
-        }
-
-    def run(self) -> dict[str, Any]:
-        entry: dict[str, Any] = {"timesteps": int(self.num_timesteps)}
-        entry.update(self._measure([self.scenario], self.episodes))
-        if self.held_out:
-            entry.update({f"random_{k}": v for k, v in self._measure(self.held_out, 1).items()})
-        self.history.append(entry)
-        for key, value in entry.items():
-            if key != "timesteps":
-                self.logger.record(f"charts/eval_{key}", value)
-        self.logger.dump(self.num_timesteps)
-        return entry
-
-
-# --------------------------------------------------------------------------- learning curve
-
-#: (panel title, [(TensorBoard tag, label)]) of the learning-curve figure.
-CURVE_PANELS = (
-    ("episode return per robot (training)", [("rollout/ep_rew_mean", "mean return")]),
-    (
-        "training episodes",
-        [("charts/train_parked_fraction", "robots parked at the end"), ("charts/train_collision_rate", "collided")],
-    ),
-    (
-        "shared evaluator (deterministic policy)",
-        [
-            ("charts/eval_success_rate", "success, --scenario"),
-            ("charts/eval_collision_rate", "collision, --scenario"),
-            ("charts/eval_random_success_rate", "success, held-out random"),
-            ("charts/eval_random_collision_rate", "collision, held-out random"),
-        ],
-    ),
-)
-
-
-def plot_learning_curve(tb_dir: str | Path, path: str | Path, title: str = "") -> Path:
-    """Draw the TensorBoard scalars of a run (:data:`CURVE_PANELS`) against robot-steps as a PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    runs = sorted({p.parent for p in Path(tb_dir).rglob("events.out.tfevents.*")})
-    if not runs:
-        raise ValueError(f"tb_dir: no TensorBoard event files under {str(tb_dir)!r}")
-    accumulator = EventAccumulator(str(runs[-1]), size_guidance={"scalars": 0})
-    accumulator.Reload()
-    tags = set(accumulator.Tags()["scalars"])
-    fig, axes = plt.subplots(1, len(CURVE_PANELS), figsize=(5 * len(CURVE_PANELS), 3.6))
-    for ax, (panel, series) in zip(axes, CURVE_PANELS, strict=True):
-        for tag, label in series:
-            if tag in tags:
-                events = accumulator.Scalars(tag)
-                marker = "." if "eval" in tag else None
-                ax.plot([e.step for e in events], [e.value for e in events], label=label, marker=marker)
-        ax.set_title(panel, fontsize=10)
-        ax.set_xlabel("robot-steps")
-        ax.grid(alpha=0.3)
-        if "return" not in panel:
-            ax.set_ylim(-0.05, 1.05)
-        if ax.lines:
-            ax.legend(fontsize=8)
-    if title:
-        fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-# --------------------------------------------------------------------------- main
+def training_scenario(args: TrainSettings) -> Scenario:
+    """The scenario of ``--scenario`` with the disturbance overrides (training and evaluation)."""
+    scenario = load_scenario(args.scenario)
+    overrides = {k: v for k, v in (("disturbance", args.disturbance), ("magnitude", args.magnitude)) if v is not None}
+    return scenario.with_overrides(**overrides) if overrides else scenario
 
 
 def make_env(args: TrainSettings, scenario: Scenario) -> ParkingVecEnv:
     """The training adapter: the fixed scenario, or random scenarios with its number of robots."""
+    from train.adapter import ParkingVecEnv, RandomScenarios
+
     overrides: dict[str, Any] = {}
     if args.disturbance is not None:
         overrides["disturbance"] = args.disturbance
@@ -310,18 +200,15 @@ def make_env(args: TrainSettings, scenario: Scenario) -> ParkingVecEnv:
     return ParkingVecEnv(source, copies=args.n_envs, **overrides)
 
 
-def train(args: TrainSettings) -> dict[str, Any]:
-    """Run one training; returns what ``settings.json`` records besides the settings."""
-    torch.set_num_threads(1)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    scenario = load_scenario(args.scenario)
-    overrides = {k: v for k, v in (("disturbance", args.disturbance), ("magnitude", args.magnitude)) if v is not None}
-    if overrides:
-        scenario = scenario.with_overrides(**overrides)
+def make_model(args: TrainSettings, adapter: ParkingVecEnv, out: Path) -> tuple[PPO, VecEnv]:
+    """SB3's PPO on the adapter (monitored, rewards normalised when asked); and the wrapped env."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    adapter = make_env(args, scenario)
-    env = VecMonitor(adapter)
+    from train.policy import GoalFeatures
+
+    env: VecEnv = VecMonitor(adapter)
     if args.normalize_reward:
         env = VecNormalize(env, norm_obs=False, norm_reward=True, gamma=args.gamma)
     policy_kwargs: dict[str, Any] = {"net_arch": args.hidden, "activation_fn": torch.nn.Tanh}
@@ -349,6 +236,17 @@ def train(args: TrainSettings) -> dict[str, Any]:
     )
     # The observation layout the policy was trained on travels inside model.zip.
     model.swarm_task = adapter.task_settings_dict()
+    return model, env
+
+
+def make_callbacks(
+    args: TrainSettings, scenario: Scenario, adapter: ParkingVecEnv, out: Path
+) -> tuple[list[BaseCallback], SharedEvaluation]:
+    """Episode charts, the shared evaluation, checkpoints and the progress bar, as the settings ask."""
+    from stable_baselines3.common.callbacks import CheckpointCallback
+
+    from train.adapter import held_out_scenarios
+    from train.monitoring import EpisodeCharts, ProgressBar, SharedEvaluation
 
     held_out = held_out_scenarios(args.eval_random, n_robots=scenario.n_robots) if args.eval_random else []
     evaluation = SharedEvaluation(scenario, args.eval_every, args.eval_episodes, args.eval_max_steps, held_out)
@@ -359,14 +257,59 @@ def train(args: TrainSettings) -> dict[str, Any]:
             CheckpointCallback(max(args.checkpoint_every // per_call, 1), str(out / "checkpoints"), name_prefix="ppo")
         )
     if args.progress:
-        callbacks.append(ProgressBar(args.timesteps))
+        # SB3 runs whole rollouts of n_steps calls, each num_envs robot-steps.
+        rollout = args.n_steps * adapter.num_envs
+        callbacks.append(ProgressBar(-(-args.timesteps // rollout) * rollout))
+    return callbacks, evaluation
 
+
+def _output_dir(out: str) -> tuple[Path, bool]:
+    """``out`` as a directory, created if needed; and whether this call created it.
+
+    Raises:
+        ValueError: ``out`` exists and is not a directory.
+    """
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"out: {out!r} exists and is not a directory")
+    created = not path.exists()
+    path.mkdir(parents=True, exist_ok=True)
+    return path, created
+
+
+def train(args: TrainSettings) -> dict[str, Any]:
+    """Run one training; returns what ``settings.json`` records besides the settings.
+
+    Everything that can be checked (scenario, overrides, adapter, model) is built before
+    ``out`` is created, and a run that fails before writing a file removes the ``out`` it
+    created. Torch's thread count is the caller's (``swarm-train`` sets one thread).
+
+    Raises:
+        ValueError: a bad scenario, override or output directory, naming it.
+        ModuleNotFoundError: the ``rl`` extra is not installed.
+    """
+    # SB3 imports tensorboard only inside learn (and then raises ImportError): fail here instead.
+    import tensorboard  # noqa: F401
+    from stable_baselines3.common.callbacks import CallbackList
+
+    from train.monitoring import plot_learning_curve
+
+    scenario = training_scenario(args)
+    adapter = make_env(args, scenario)
+    model, env = make_model(args, adapter, Path(args.out))
+    callbacks, evaluation = make_callbacks(args, scenario, adapter, Path(args.out))
+    out, created = _output_dir(args.out)
     start = time.perf_counter()
-    model.learn(
-        total_timesteps=args.timesteps,
-        callback=CallbackList(callbacks),
-        tb_log_name=f"ppo_{scenario.name.split(':')[0]}_seed{args.seed}",
-    )
+    try:
+        model.learn(
+            total_timesteps=args.timesteps,
+            callback=CallbackList(callbacks),
+            tb_log_name=f"ppo_{scenario.name.split(':')[0]}_seed{args.seed}",
+        )
+    except BaseException:
+        if created and not any(p.is_file() for p in out.rglob("*")):
+            shutil.rmtree(out)
+        raise
     wall = time.perf_counter() - start
     model.save(out / "model.zip")
     done = evaluation.history and evaluation.history[-1]["timesteps"] == model.num_timesteps
@@ -383,18 +326,32 @@ def train(args: TrainSettings) -> dict[str, Any]:
         "final_evaluation": final,
     }
     (out / "settings.json").write_text(json.dumps(record, indent=2) + "\n")
-    plot_learning_curve(out / "tb", out / "learning_curve.png", title=f"PPO on {scenario.name}, seed {args.seed}")
+    title = f"PPO on {scenario.name}, seed {args.seed}"
+    plot_learning_curve(out / "tb", out / "learning_curve.png", title, scenario.name, len(evaluation.held_out))
     env.close()
     return record
 
 
+def _set_one_torch_thread() -> None:
+    """Torch on one CPU thread for the whole command (SPEC section 7): faster for these small networks."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``swarm-train``."""
-    parser = build_parser()
-    ns = parser.parse_args(argv)
+    ns = build_parser().parse_args(argv)
     try:
-        args = TrainSettings(**vars(ns))
+        args = dataclass_from_args(TrainSettings, ns)
+        _set_one_torch_thread()
         record = train(args)
+    except ModuleNotFoundError as err:
+        package = (err.name or "").partition(".")[0]
+        if package not in RL_MODULES:
+            raise
+        print(f"swarm-train: error: {package!r} is not installed; install the rl extra: {RL_INSTALL}", file=sys.stderr)
+        return 2
     except ValueError as err:
         print(f"swarm-train: error: {err}", file=sys.stderr)
         return 2
