@@ -205,17 +205,8 @@ class SwitchingMPC(Controller):
         settings = self.settings
         sc = self.scenario
         robot = sc.robot
-        n_p, b = settings.horizon, settings.blocking
-        blocks = -(-n_p // b)
-        n_seq = robot.n_motions**blocks
-        if n_seq > MAX_SEQUENCES:
-            raise ValueError(
-                f"horizon: {robot.n_motions}^{blocks} = {n_seq} switching sequences per robot exceed "
-                f"{MAX_SEQUENCES}; shorten the horizon or raise blocking (got horizon={n_p}, blocking={b})"
-            )
-        # Row 0 is the all-spin sequence (motion 0 everywhere), the recursive-feasibility plan.
-        grid = np.indices((robot.n_motions,) * blocks).reshape(blocks, -1).T  # (S, blocks)
-        self.sequences = np.repeat(grid, b, axis=1)[:, :n_p].astype(np.int64)  # (S, N_p)
+        self.sequences = self.sequence_table(robot.n_motions, settings.horizon, settings.blocking)  # (S, N_p)
+        n_seq = len(self.sequences)
         v, omega = robot.v[self.sequences], robot.omega[self.sequences]  # (S, N_p)
         turned = sc.dt * np.cumsum(omega, axis=1)  # heading change after k steps, (S, N_p)
         before = np.concatenate([np.zeros((n_seq, 1)), turned[:, :-1]], axis=1)
@@ -243,6 +234,23 @@ class SwitchingMPC(Controller):
                 corner = float(np.max(self._obstacle_rho, initial=0.0)) * (1.0 / self._cos_half - 1.0)
                 inflation = robot.radius + corner
             self.guide = GeodesicGuide(sc, inflation=inflation)
+
+    @staticmethod
+    def sequence_table(n_motions: int, horizon: int, blocking: int) -> np.ndarray:
+        """Every switching sequence the engine chooses from, ``(S, N_p)``; row 0 spins throughout.
+
+        All ``M^ceil(N_p / b)`` sequences, each motion held for ``b`` steps. Row 0 is the
+        all-spin sequence (motion 0 everywhere), the recursive-feasibility plan. A subclass
+        may offer a smaller table (the safety shield: one motion, then spinning).
+        """
+        blocks = -(-horizon // blocking)
+        if n_motions**blocks > MAX_SEQUENCES:
+            raise ValueError(
+                f"horizon: {n_motions}^{blocks} = {n_motions**blocks} switching sequences per robot exceed "
+                f"{MAX_SEQUENCES}; shorten the horizon or raise blocking (got horizon={horizon}, blocking={blocking})"
+            )
+        grid = np.indices((n_motions,) * blocks).reshape(blocks, -1).T  # (S, blocks)
+        return np.repeat(grid, blocking, axis=1)[:, :horizon].astype(np.int64)
 
     # -- per-robot part -------------------------------------------------------------------
 
