@@ -1,4 +1,4 @@
-"""Scenarios as validated data: the TOML format of SPEC section 4 and a seeded generator.
+"""Scenarios as validated data: the TOML format of SPEC section 4 and two seeded generators.
 
 A scenario fixes the robot model (shared by all robots), the starts and goals, the circular
 obstacles, the disturbance and optional per-controller settings. Files are parsed with
@@ -362,7 +362,9 @@ def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
 
     Args:
         name_or_path: a built-in name (``"thesis"``), a path to a TOML file, a generator
-            name ``"random:N=6,obstacles=3,seed=4"`` (keys of :func:`random_scenario`), or a
+            name ``"random:N=6,obstacles=3,seed=4"`` (keys of :func:`random_scenario`) or
+            ``"thesis_like:seed=7"`` (keys ``seed``, ``obstacles``, ``radius``, ``offset`` of
+            :func:`thesis_like_scenario`), or a
             :class:`Scenario` (returned as is). A generator name with a range
             (``seed=0..99``) names many scenarios: expand it with :func:`expand_scenarios`.
 
@@ -372,6 +374,8 @@ def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
     if isinstance(name_or_path, Scenario):
         return name_or_path
     text = str(name_or_path)
+    if _generator(text) == "thesis_like":
+        return thesis_like_scenario(**_parse_random_name(text))
     if _is_generator_name(text):
         return random_scenario(**_parse_random_name(text))
     path = _scenario_path(text)
@@ -386,7 +390,10 @@ def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
 
 def _scenario_path(text: str) -> Path:
     """The TOML file a scenario name or path stands for; a built-in name wins over a folder."""
-    choices = f"a built-in name ({', '.join(builtin_scenarios())}), a TOML file or a 'random:...' generator name"
+    choices = (
+        f"a built-in name ({', '.join(builtin_scenarios())}), a TOML file "
+        "or a 'random:...' or 'thesis_like:...' generator name"
+    )
     if not text.strip():
         raise ValueError(f"scenario {text!r}: empty name; expected {choices}")
     path = Path(text)
@@ -415,31 +422,54 @@ _RANDOM_FIELDS: dict[str, tuple[str, int | None, bool]] = {
 }
 
 
+#: Fields of a ``thesis_like:`` name (see :func:`thesis_like_scenario`), as in ``_RANDOM_FIELDS``.
+_THESIS_LIKE_FIELDS: dict[str, tuple[str, int | None, bool]] = {
+    "seed": ("seed", 0, False),
+    "obstacles": ("n_obstacles", 0, False),
+    "radius": ("obstacle_radius", None, True),
+    "offset": ("max_offset", None, False),
+}
+
+
+def _generator(text: str) -> str | None:
+    """The generator a scenario name calls (``"random"``, ``"thesis_like"``), or ``None``."""
+    for prefix in ("random", "thesis_like"):
+        if text == prefix or text.startswith(prefix + ":"):
+            return prefix
+    return None
+
+
 def _is_generator_name(text: str) -> bool:
-    return text.startswith("random:") or text == "random"
+    return _generator(text) is not None
+
+
+def _generator_fields(text: str) -> dict[str, tuple[str, int | None, bool]]:
+    return _THESIS_LIKE_FIELDS if _generator(text) == "thesis_like" else _RANDOM_FIELDS
 
 
 def _split_random_name(text: str) -> list[tuple[str, str]]:
-    """``"random:N=6,seed=4"`` -> ``[("N", "6"), ("seed", "4")]``, keys checked."""
+    """``"random:N=6,seed=4"`` -> ``[("N", "6"), ("seed", "4")]``, keys checked (any generator)."""
+    fields = _generator_fields(text)
     items = []
     for item in filter(None, text.partition(":")[2].split(",")):
         key, sep, value = item.partition("=")
         key = key.strip()
-        if not sep or key not in _RANDOM_FIELDS:
-            raise ValueError(f"scenario {text!r}: {item!r}: expected key=value with key in {sorted(_RANDOM_FIELDS)}")
+        if not sep or key not in fields:
+            raise ValueError(f"scenario {text!r}: {item!r}: expected key=value with key in {sorted(fields)}")
         items.append((key, value.strip()))
     return items
 
 
 def _parse_random_name(text: str) -> dict[str, Any]:
-    """``"random:N=6,obstacles=3,seed=4"`` -> keyword arguments of :func:`random_scenario`.
+    """``"random:N=6,obstacles=3,seed=4"`` -> keyword arguments of the generator it names.
 
     Counts and seeds must be written as integers: ``N=3.7`` is an error, not 3 robots.
     """
+    fields = _generator_fields(text)
     kwargs: dict[str, Any] = {}
     with errors_from(f"scenario {text!r}"):
         for key, value in _split_random_name(text):
-            keyword, low, positive = _RANDOM_FIELDS[key]
+            keyword, low, positive = fields[key]
             if low is None:
                 kwargs[keyword] = parse_number(key, value, positive=positive)
             elif is_range(value):
@@ -476,15 +506,17 @@ def expand_scenarios(name: str) -> list[str]:
             keys = [items[i][0] for i in ranged]
             raise ValueError(f"{', '.join(keys)}: only one field may carry a range A..B, got {len(keys)}")
         key, value = items[ranged[0]]
-        low = _RANDOM_FIELDS[key][1]
+        fields = _generator_fields(name)
+        low = fields[key][1]
         if low is None:
-            raise ValueError(f"{key}: a range A..B needs an integer field (N, obstacles, seed), got {value!r}")
+            integers = ", ".join(k for k, spec in fields.items() if spec[1] is not None)
+            raise ValueError(f"{key}: a range A..B needs an integer field ({integers}), got {value!r}")
         values = parse_int_range(key, value, low)
     names = []
     for v in values:
         expanded = list(items)
         expanded[ranged[0]] = (key, str(v))
-        names.append("random:" + ",".join(f"{k}={x}" for k, x in expanded))
+        names.append(f"{_generator(name)}:" + ",".join(f"{k}={x}" for k, x in expanded))
     _parse_random_name(names[0])  # the other fields, checked once: they are the same in every name
     return names
 
@@ -591,3 +623,83 @@ def _draw_points(
             continue
         chosen.append(p)
     return chosen
+
+
+def thesis_like_scenario(
+    seed: int = 0,
+    n_obstacles: int = 2,
+    obstacle_radius: float = 0.15,
+    max_offset: float = 0.2,
+    min_spacing: float = 0.05,
+) -> Scenario:
+    """The seed's robots, starts and goals with obstacles drawn near their straight paths (seeded).
+
+    The seed does not publish its obstacles, so one hand-placed layout cannot stand for its
+    figures; this draws others of the same kind as ours (``thesis.toml``). Each obstacle centre
+    is drawn on a robot's straight start-goal segment (the robot uniformly, the point uniformly
+    on the middle 70 % of the segment) and moved sideways by up to ``max_offset`` (m), so it is
+    within ``max_offset`` of that path and avoidance matters. Draws are rejected until every
+    start and goal keeps ``min_spacing`` of free space from every obstacle surface beyond the
+    robot radius, and two obstacles leave a gap a robot fits through (``2 (R_rob + min_spacing)``).
+    Robot model, ``dt``, ``max_steps``, tolerance, disturbance and controller settings are those
+    of ``thesis``.
+
+    Raises:
+        ValueError: a bad argument, or no layout found in 1000 draws per obstacle.
+    """
+    with errors_from("thesis_like_scenario"):
+        check_int("seed", seed, 0)
+        check_int("n_obstacles", n_obstacles, 0)
+        check_number("obstacle_radius", obstacle_radius, positive=True)
+        check_number("max_offset", max_offset)
+        check_number("min_spacing", min_spacing)
+    thesis = load_scenario("thesis")
+    template = thesis.to_dict()
+    starts = np.array([r["start"][:2] for r in template["robots"]])
+    goals = np.array([r["goal"] for r in template["robots"]])
+    r_rob = template["robot"]["radius"]
+    rng = np.random.default_rng(seed)
+    centers: list[np.ndarray] = []
+    while len(centers) < n_obstacles:
+        center = _draw_near_paths(rng, starts, goals, centers, obstacle_radius, max_offset, r_rob + min_spacing)
+        if center is None:
+            raise ValueError(
+                f"thesis_like_scenario: could not place obstacle {len(centers)} of {n_obstacles} (radius "
+                f"{obstacle_radius} m) within {max_offset} m of a path and clear of starts and goals; use fewer"
+            )
+        centers.append(center)
+    template.update(
+        name=f"thesis_like:seed={seed}"
+        + ("" if n_obstacles == 2 else f",obstacles={n_obstacles}")
+        + ("" if obstacle_radius == 0.15 else f",radius={obstacle_radius:g}")
+        + ("" if max_offset == 0.2 else f",offset={max_offset:g}"),
+        description=f"The thesis robots with {n_obstacles} obstacles drawn near their paths (seed {seed}).",
+        arena=list(thesis.arena),  # one frame for every layout, so the figures compare
+        obstacles=[{"center": c.tolist(), "radius": float(obstacle_radius)} for c in centers],
+    )
+    return scenario_from_dict(template, source=template["name"])
+
+
+def _draw_near_paths(
+    rng: np.random.Generator,
+    starts: np.ndarray,
+    goals: np.ndarray,
+    placed: list[np.ndarray],
+    radius: float,
+    max_offset: float,
+    clearance: float,
+) -> np.ndarray | None:
+    """One obstacle centre within ``max_offset`` of a start-goal segment, clear of the others (1000 draws)."""
+    points = np.concatenate([starts, goals])  # (2N, 2)
+    for _ in range(1000):
+        i = rng.integers(len(starts))
+        along = goals[i] - starts[i]
+        normal = np.array([-along[1], along[0]]) / np.linalg.norm(along)
+        center = starts[i] + rng.uniform(0.15, 0.85) * along + rng.uniform(-max_offset, max_offset) * normal
+        if np.any(np.linalg.norm(points - center, axis=1) < radius + clearance):
+            continue
+        # a robot-wide gap between two obstacles: the layout has no wall the seed's would not have
+        if placed and np.any(np.linalg.norm(np.array(placed) - center, axis=1) < 2 * radius + 2 * clearance):
+            continue
+        return center
+    return None
