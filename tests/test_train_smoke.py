@@ -281,3 +281,29 @@ def test_learning_curve_draws_a_single_evaluation_as_a_visible_point():
     assert all(_panel_texts(ax) == ["no training episode ended yet"] for ax in fig.axes[:2])
     empty = draw_learning_curve({})
     assert _panel_texts(empty.axes[2]) == ["no evaluation yet"]
+
+
+def test_run_failing_before_writing_removes_only_the_folder_it_created(tmp_path, monkeypatch):
+    import torch
+    from stable_baselines3 import PPO
+
+    from train.ppo import main
+
+    def fail(self, *args, **kwargs):
+        raise RuntimeError("interrupted before the first rollout")
+
+    monkeypatch.setattr(PPO, "learn", fail)
+    threads = torch.get_num_threads()
+    flags = ["--timesteps", "10", "--n-envs", "1", "--eval-random", "0", "--no-progress"]
+    try:
+        created = tmp_path / "new" / "run"
+        with pytest.raises(RuntimeError, match="interrupted"):
+            main(["--out", str(created), *flags])
+        assert not (tmp_path / "new").exists()
+        existing = tmp_path / "mine"
+        existing.mkdir()
+        with pytest.raises(RuntimeError, match="interrupted"):
+            main(["--out", str(existing), *flags])
+        assert existing.is_dir()
+    finally:
+        torch.set_num_threads(threads)

@@ -263,8 +263,8 @@ def make_callbacks(
     return callbacks, evaluation
 
 
-def _output_dir(out: str) -> tuple[Path, bool]:
-    """``out`` as a directory, created if needed; and whether this call created it.
+def _output_dir(out: str) -> tuple[Path, Path | None]:
+    """``out`` as a directory, created if needed; and the topmost folder this call created (or ``None``).
 
     Raises:
         ValueError: ``out`` exists and is not a directory.
@@ -272,9 +272,13 @@ def _output_dir(out: str) -> tuple[Path, bool]:
     path = Path(out)
     if path.exists() and not path.is_dir():
         raise ValueError(f"out: {out!r} exists and is not a directory")
-    created = not path.exists()
+    top = None
+    if not path.exists():
+        top = path.absolute()
+        while not top.parent.exists():
+            top = top.parent
     path.mkdir(parents=True, exist_ok=True)
-    return path, created
+    return path, top
 
 
 def train(args: TrainSettings) -> dict[str, Any]:
@@ -307,8 +311,8 @@ def train(args: TrainSettings) -> dict[str, Any]:
             tb_log_name=f"ppo_{scenario.name.split(':')[0]}_seed{args.seed}",
         )
     except BaseException:
-        if created and not any(p.is_file() for p in out.rglob("*")):
-            shutil.rmtree(out)
+        if created is not None and not any(p.is_file() for p in created.rglob("*")):
+            shutil.rmtree(created)
         raise
     wall = time.perf_counter() - start
     model.save(out / "model.zip")
