@@ -1,0 +1,79 @@
+"""The BenchMARL task: members for the built-in scenarios, specs from the native env, tiny MAPPO and IPPO runs."""
+
+import pytest
+
+pytest.importorskip("benchmarl")
+
+import torch  # noqa: E402
+from benchmarl.algorithms import IppoConfig, MappoConfig  # noqa: E402
+from benchmarl.experiment import Experiment, ExperimentConfig  # noqa: E402
+from benchmarl.models import MlpConfig  # noqa: E402
+
+from swarm_env.benchmarl import ParkingTask, ParkingTaskClass  # noqa: E402
+from swarm_env.scenario import builtin_scenarios  # noqa: E402
+
+
+def test_one_member_per_builtin_scenario():
+    assert sorted(m.name.lower() for m in ParkingTask) == builtin_scenarios()
+
+
+@pytest.mark.parametrize("member", list(ParkingTask))
+def test_get_task_needs_no_yaml(member):
+    task = member.get_task()
+    assert isinstance(task, ParkingTaskClass)
+    assert task.config == {"scenario": member.name.lower()}
+    assert member.get_from_yaml() == task
+    env = task.get_env_fun(num_envs=3, continuous_actions=False, seed=0, device="cpu")()
+    n = env.n_robots
+    assert task.group_map(env) == {"robot": [f"robot_{i}" for i in range(n)]}
+    assert task.observation_spec(env)["robot", "observation"].shape == (n, env.sim.task.settings.obs_dim)
+    assert list(task.observation_spec(env).keys()) == ["robot"]
+    state = task.state_spec(env)["state"]
+    assert state.shape == (6 * n,) and state.dtype == torch.float32
+    assert task.action_spec(env)["robot", "action"].shape == (n,)
+    assert task.max_steps(env) == env.scenario.max_steps
+    assert task.action_mask_spec(env) is None and not task.has_render(env)
+
+
+def test_refusals():
+    with pytest.raises(ValueError, match="scenario"):
+        ParkingTaskClass("THESIS", {"max_steps": 5})
+    with pytest.raises(ValueError, match="continuous_actions"):
+        ParkingTask.THESIS.get_task().get_env_fun(2, True, 0, "cpu")
+
+
+def _experiment(algorithm, tmp_path, frames=48):
+    config = ExperimentConfig.get_from_yaml()
+    config.max_n_frames = 2 * frames
+    config.on_policy_collected_frames_per_batch = frames
+    config.on_policy_n_envs_per_worker = 4  # the native env's batch size
+    config.on_policy_minibatch_size = 16
+    config.on_policy_n_minibatch_iters = 1
+    config.evaluation = True
+    config.evaluation_interval = frames
+    config.evaluation_episodes = 2
+    config.render = False
+    config.loggers = []
+    config.create_json = False
+    config.checkpoint_at_end = False
+    config.save_folder = str(tmp_path)
+    task = ParkingTask.THESIS.get_task({"scenario": "thesis", "max_steps": 6})
+    return Experiment(
+        task=task,
+        algorithm_config=algorithm.get_from_yaml(),
+        model_config=MlpConfig.get_from_yaml(),
+        critic_model_config=MlpConfig.get_from_yaml(),
+        seed=0,
+        config=config,
+    )
+
+
+@pytest.mark.parametrize("algorithm", [MappoConfig, IppoConfig])
+def test_tiny_experiment_trains(algorithm, tmp_path):
+    torch.set_num_threads(1)
+    experiment = _experiment(algorithm, tmp_path)
+    before = [p.detach().clone() for p in experiment.policy.parameters()]
+    experiment.run()
+    assert experiment.total_frames == 96
+    after = list(experiment.policy.parameters())
+    assert any(not torch.equal(b, a) for b, a in zip(before, after, strict=True))  # the policy was trained
