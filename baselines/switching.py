@@ -50,7 +50,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from scipy.sparse import csr_matrix
@@ -73,10 +73,12 @@ from swarm_env.dynamics import step
 from swarm_env.evaluation.controller import Controller, Plan, build_settings
 from swarm_env.geometry import face_normals, polytope_margin
 from swarm_env.scenario import Scenario
-from swarm_env.validation import check_bool, check_int, check_number, check_per_motion
+from swarm_env.validation import check_bool, check_choice, check_int, check_number, check_per_motion
 
 #: Largest number of switching sequences per robot the engine enumerates.
 MAX_SEQUENCES = 1 << 16
+#: Stage costs the robust MPC can run with (:class:`RobustSettings`).
+ROBUST_COSTS = ("worst_case", "nominal")
 #: Slack of the pruning bounds (m), far above rounding and far below any geometry.
 _PRUNE_TOL = 1e-9
 
@@ -124,10 +126,16 @@ class RobustSettings(SwitchingSettings):
     """``D_M``: ``None`` from the scenario's disturbance; a number is the bound of the fastest
     motion, scaled by ``|v_sigma| / a_1`` for the others (multiplicative model); a list gives one
     bound per motion."""
+    cost: Literal["worst_case", "nominal"] = "worst_case"
+    """Stage cost: ``"worst_case"`` (13), the seed's, or ``"nominal"`` (9) (the ablation's tightening only)."""
+    tightening: bool = True
+    """Tighten the constraints by ``R_t``, eq. (14); ``False``: untightened (10) (the ablation's cost only)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
         object.__setattr__(self, "disturbance_bound", check_per_motion("disturbance_bound", self.disturbance_bound))
+        check_choice("cost", self.cost, ROBUST_COSTS)
+        check_bool("tightening", self.tightening)
 
 
 @dataclass(frozen=True)
@@ -573,9 +581,15 @@ class RobustMPC(SwitchingMPC):
     settings_class = RobustSettings
 
     def strategies(self, scenario: Scenario, settings: RobustSettings) -> tuple[Propagation, StageCost, Margin]:
-        """Error ball radius ``R_t`` (12), worst-case cost (13), tightening by ``R_t`` (14)."""
+        """Error ball radius ``R_t`` (12), worst-case cost (13), tightening by ``R_t`` (14).
+
+        ``cost="nominal"`` swaps (13) for (9) and ``tightening=False`` swaps (14) for (10): the
+        two halves of the robust design, each alone, for the ablation.
+        """
         self.disturbance_bound = _per_motion("disturbance_bound", settings.disturbance_bound, scenario, 1)
-        return BallPropagation(self.disturbance_bound), WorstCaseCost(), BallMargin()
+        cost = WorstCaseCost() if settings.cost == "worst_case" else StageCost()
+        margin = BallMargin() if settings.tightening else Margin()
+        return BallPropagation(self.disturbance_bound), cost, margin
 
 
 class StochasticMPC(SwitchingMPC):

@@ -1,0 +1,215 @@
+"""Robust-MPC ablation (issue 11 item 6): which half of the robust design stalls it?
+
+The robust MPC of section 3.2 changes two things against the nominal one: the worst-case stage
+cost (13) and the constraint tightening (14). This script runs each half alone, both together,
+with and without the geodesic terminal cost, and at longer horizons, under bounded
+multiplicative disturbances of magnitude 0.4, on the thesis layout (``--seeds`` disturbance
+seeds) and on ``--layouts`` generated thesis-like layouts (one seed each), through the sweep
+runner. Every finished episode is appended to ``OUT/episodes.jsonl`` and a rerun resumes from
+it, so the script can be stopped and continued; ``--report-only`` rewrites ``OUT/ablation.md``
+and ``OUT/ablation.png`` from the lines alone.
+
+    python docs/ablation/run_ablation.py --out docs/ablation            # every config, resumable
+    python docs/ablation/run_ablation.py --configs full,tightening_only  # a subset, in that order
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from swarm_env.evaluation.report import summarize
+from swarm_env.evaluation.stats import format_rate, rates_differ, wilson_interval
+from swarm_env.evaluation.sweep import EpisodeTask, read_lines, run_sweep
+from swarm_env.scenario import expand_scenarios
+
+DISTURBANCE = {"disturbance": "multiplicative", "distribution": "bounded", "magnitude": 0.4}
+
+
+@dataclass(frozen=True)
+class Config:
+    """One robust-MPC variant: a label and the settings it runs with."""
+
+    key: str
+    text: str
+    settings: dict[str, Any] = field(default_factory=dict)
+
+
+#: In the order they run (most telling first), so a stopped run has the main comparison.
+CONFIGS = (
+    Config("full", "full robust: cost (13) + tightening (14), N_p = 8", {}),
+    Config("tightening_only", "tightening (14), nominal cost (9), N_p = 8", {"cost": "nominal"}),
+    Config("cost_only", "worst-case cost (13), no tightening, N_p = 8", {"tightening": False}),
+    Config("full_terminal", "full robust + terminal cost, N_p = 8", {"terminal_cost": True}),
+    Config(
+        "tightening_only_terminal",
+        "tightening only + terminal cost, N_p = 8",
+        {"cost": "nominal", "terminal_cost": True},
+    ),
+    Config("cost_only_terminal", "cost only + terminal cost, N_p = 8", {"tightening": False, "terminal_cost": True}),
+    Config("full_h16", "full robust, N_p = 16, blocking 2", {"horizon": 16, "blocking": 2}),
+    Config(
+        "tightening_only_h16",
+        "tightening only, N_p = 16, blocking 2",
+        {"cost": "nominal", "horizon": 16, "blocking": 2},
+    ),
+    Config("full_h12", "full robust, N_p = 12, blocking 2", {"horizon": 12, "blocking": 2}),
+    Config(
+        "tightening_only_h12",
+        "tightening only, N_p = 12, blocking 2",
+        {"cost": "nominal", "horizon": 12, "blocking": 2},
+    ),
+)
+BY_KEY = {c.key: c for c in CONFIGS}
+
+
+def tasks_for(config: Config, seeds: int, layouts: int) -> list[EpisodeTask]:
+    """The thesis layout over ``seeds`` seeds, then ``layouts`` thesis-like layouts with seed 0."""
+    thesis = [
+        EpisodeTask("robust", "thesis", "thesis", s, dict(config.settings), dict(DISTURBANCE)) for s in range(seeds)
+    ]
+    group = f"thesis_like:seed=0..{layouts - 1}"
+    generated = [
+        EpisodeTask("robust", name, group, 0, dict(config.settings), dict(DISTURBANCE))
+        for name in (expand_scenarios(group) if layouts else [])
+    ]
+    return thesis + generated
+
+
+def _groups(lines: list[dict[str, Any]], config: Config) -> dict[str, list[dict[str, Any]]]:
+    """Lines of one config, by layout group (``thesis``, ``thesis_like``)."""
+    out: dict[str, list[dict[str, Any]]] = {}
+    for line in lines:
+        if line["controller"] == "robust" and line["settings"] == config.settings and line["overrides"] == DISTURBANCE:
+            out.setdefault("thesis" if line["scenario"] == "thesis" else "thesis_like", []).append(line)
+    return out
+
+
+def _counts(records: list[dict[str, Any]]) -> dict[str, int]:
+    s = summarize(records)
+    return {
+        "n": s["episodes"],
+        "success": s["success_count"],
+        "parked": s["parked_count"],
+        "collision": s["collision_count"],
+    }
+
+
+def report(out: Path, lines: list[dict[str, Any]], seconds: dict[str, float]) -> str:
+    """``ablation.md``: one row per (config, layouts), rates as ``k/n [Wilson 95 %]``, tests against full robust."""
+    rows = [
+        "| config | layouts | episodes | success | parked | collisions | median parked step | fallbacks "
+        "| wall s per episode (all workers) |",
+        "|" + "---|" * 9,
+    ]
+    counts: dict[tuple[str, str], dict[str, int]] = {}
+    for config in CONFIGS:
+        for group, records in sorted(_groups(lines, config).items()):
+            s = summarize(records)
+            c = counts[config.key, group] = _counts(records)
+            per = f"{seconds[config.key]:.2f}" if config.key in seconds else "—"
+            parked = "—" if s["median_parked_step"] is None else f"{s['median_parked_step']:.0f}"
+            rows.append(
+                f"| {config.text} | {group} | {c['n']} | {format_rate(c['success'], c['n'])} "
+                f"| {format_rate(c['parked'], c['n'])} | {format_rate(c['collision'], c['n'])} "
+                f"| {parked} | {s['fallbacks']} | {per} |"
+            )
+    tests = [
+        "| config | layouts | rate | this | full robust | differ? (Wilson overlap or two-proportion test, 5 %) |",
+        "|" + "---|" * 6,
+    ]
+    for (key, group), c in counts.items():
+        base = counts.get(("full", group))
+        if key == "full" or base is None:
+            continue
+        for rate in ("parked", "collision"):
+            verdict = "**yes**" if rates_differ(c[rate], c["n"], base[rate], base["n"]) else "no"
+            tests.append(
+                f"| {BY_KEY[key].text} | {group} | {rate} | {c[rate]}/{c['n']} | {base[rate]}/{base['n']} | {verdict} |"
+            )
+    _figure(out / "ablation.png", counts)
+    return (
+        "\n".join(rows)
+        + "\n\nEach variant against the full robust MPC on the same layouts:\n\n"
+        + "\n".join(tests)
+        + "\n"
+    )
+
+
+def _figure(path: Path, counts: dict[tuple[str, str], dict[str, int]]) -> None:
+    """Parked and collision rates with Wilson 95 % bars, one bar pair per config and layout group."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 4.8), layout="constrained")
+    axes = fig.subplots(1, 2, sharey=True)
+    keys = [c.key for c in CONFIGS if any((c.key, g) in counts for g in ("thesis", "thesis_like"))]
+    for ax, rate in zip(axes, ("parked", "collision"), strict=True):
+        for offset, group, colour in ((-0.2, "thesis", "tab:blue"), (0.2, "thesis_like", "tab:orange")):
+            for y, key in enumerate(keys):
+                c = counts.get((key, group))
+                if c is None:
+                    continue
+                lo, hi = wilson_interval(c[rate], c["n"])
+                p = c[rate] / c["n"]
+                ax.errorbar(
+                    p,
+                    y + offset,
+                    xerr=[[p - lo], [hi - p]],
+                    fmt="o",
+                    color=colour,
+                    capsize=3,
+                    label=f"{group} (n = {c['n']})" if y == 0 else None,
+                )
+        ax.set_xlim(-0.02, 1.02)
+        ax.set_xlabel(f"{rate} rate (Wilson 95 %)")
+        ax.grid(axis="x", alpha=0.3)
+        ax.legend(loc="lower right", fontsize=8)
+    axes[0].set_yticks(range(len(keys)), [BY_KEY[k].text for k in keys], fontsize=8)
+    axes[0].invert_yaxis()
+    fig.suptitle("Robust MPC ablation, thesis robots, bounded multiplicative disturbance 0.4")
+    fig.savefig(path, dpi=110)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--out", type=Path, default=Path("docs/ablation"), help="output folder (default: docs/ablation)"
+    )
+    parser.add_argument("--seeds", type=int, default=100, help="disturbance seeds on the thesis layout (default: 100)")
+    parser.add_argument("--layouts", type=int, default=100, help="generated thesis-like layouts (default: 100)")
+    parser.add_argument("--configs", default=",".join(BY_KEY), help="comma-separated config keys, run in that order")
+    parser.add_argument("--workers", type=int, help="processes (default: every core)")
+    parser.add_argument("--report-only", action="store_true", help="rewrite the report from episodes.jsonl only")
+    args = parser.parse_args(argv)
+    keys = [k for k in args.configs.split(",") if k]
+    unknown = [k for k in keys if k not in BY_KEY]
+    if unknown:
+        parser.error(f"--configs: unknown {unknown}; expected some of {list(BY_KEY)}")
+    results = args.out / "episodes.jsonl"
+    timing = args.out / "seconds.txt"  # wall seconds per episode of each config, as measured when it ran
+    seconds = (
+        dict((k, float(v)) for k, v in (line.split() for line in timing.read_text().splitlines()))
+        if timing.exists()
+        else {}
+    )
+    if not args.report_only:
+        args.out.mkdir(parents=True, exist_ok=True)
+        for key in keys:
+            tasks = tasks_for(BY_KEY[key], args.seeds, args.layouts)
+            todo = len(tasks) - len({line["key"] for line in read_lines(results)} & {t.key for t in tasks})
+            t0 = time.perf_counter()
+            run_sweep(tasks, workers=args.workers, results=results, resume=True)
+            if todo:
+                seconds[key] = (time.perf_counter() - t0) / todo
+                timing.write_text("".join(f"{k} {v:.4f}\n" for k, v in seconds.items()))
+    table = report(args.out, read_lines(results), seconds)
+    (args.out / "ablation_table.md").write_text(table)
+    print(table)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
