@@ -295,9 +295,9 @@ def _read_controllers(raw: Any) -> dict[str, dict[str, Any]]:
 
     Their values are checked by each controller's settings dataclass when it is built.
     """
-    from swarm_env.evaluation.registry import controller_names  # the registry imports this module
+    from swarm_env.evaluation.registry import settings_sections  # the registry imports this module
 
-    check_table("controllers", raw, tuple(controller_names()))
+    check_table("controllers", raw, tuple(settings_sections()))
     controllers = {}
     for name, settings in raw.items():
         if not isinstance(settings, dict):

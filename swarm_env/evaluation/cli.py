@@ -23,10 +23,10 @@ from typing import Any
 
 from swarm_env.disturbances import DISTRIBUTIONS, disturbance_kinds
 from swarm_env.evaluation import flags
-from swarm_env.evaluation.registry import GROUP, controller_class, controller_names, make_controller, split_name
+from swarm_env.evaluation.registry import GROUP, controller_class, controller_names, split_name
 from swarm_env.evaluation.report import SCHEMA_ALL, build_result, format_table
 from swarm_env.evaluation.runner import describe_disturbance, run_episode
-from swarm_env.evaluation.sweep import EpisodeTask, default_workers, grid, run_sweep
+from swarm_env.evaluation.sweep import EpisodeTask, build, default_workers, grid, run_sweep
 from swarm_env.scenario import expand_scenarios, load_scenario
 from swarm_env.validation import check_int, parse_int_range
 
@@ -142,6 +142,11 @@ def build_parser(controllers: list[str] | None = None) -> tuple[argparse.Argumen
     parser.add_argument(
         "--plot", type=Path, help="draw the first episode here (PNG); with several controllers, one file each"
     )
+    parser.add_argument(
+        "--shield",
+        action="store_true",
+        help="run every controller behind the safety shield (its unsafe proposals overridden, SPEC section 10)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     classes, missing = _settings_classes(registered if controllers is None else controllers, strict=False)
     title = "controller settings (override [controllers.*] of the scenario; passed to the controllers that have them)"
@@ -209,6 +214,7 @@ def _plan(args: argparse.Namespace, owners: dict[str, list[str]]) -> tuple[list[
         check_int("max_steps", args.max_steps, 1)
     given = {name: getattr(args, name) for name in owners if getattr(args, name) is not None}
     names = _controller_names(args.controller)
+    wrapper = "shield" if args.shield else None
     groups = [(text, expand_scenarios(text)) for text in dict.fromkeys(args.scenario)]
     settings = {}
     for name in names:
@@ -220,8 +226,9 @@ def _plan(args: argparse.Namespace, owners: dict[str, list[str]]) -> tuple[list[
         for group, scenarios in groups:
             scenario = load_scenario(scenarios[0])
             scenario = scenario.with_overrides(**overrides) if overrides else scenario
-            heads[name, group] = {"scenario": scenario, "controller": make_controller(name, scenario, **settings[name])}
-    tasks = grid(names, groups, seed_range(args), settings.__getitem__, overrides, args.max_steps)
+            controller = build(name, scenario, settings[name], wrapper)
+            heads[name, group] = {"scenario": scenario, "controller": controller}
+    tasks = grid(names, groups, seed_range(args), settings.__getitem__, overrides, args.max_steps, wrapper)
     return tasks, heads
 
 

@@ -18,6 +18,8 @@ from swarm_env.evaluation.controller import Controller
 from swarm_env.scenario import Scenario
 
 GROUP = "swarm_env.controllers"
+#: Wrappers around any controller (``swarm-eval --shield`` wraps with the entry point ``shield``).
+WRAPPER_GROUP = "swarm_env.wrappers"
 
 #: Extras to name when a controller's module cannot be imported (its package is installed
 #: without the optional dependencies it needs).
@@ -25,9 +27,9 @@ _INSTALL_HINTS = {"train": "pip install -e '.[rl]' (torch's CPU wheel first: pip
 
 
 @cache
-def _entry_points() -> dict[str, EntryPoint]:
+def _entry_points(group: str = GROUP) -> dict[str, EntryPoint]:
     found = {}
-    for ep in sorted(entry_points(group=GROUP), key=lambda ep: ep.name):
+    for ep in sorted(entry_points(group=group), key=lambda ep: ep.name):
         found.setdefault(ep.name, ep)
     return found
 
@@ -35,6 +37,11 @@ def _entry_points() -> dict[str, EntryPoint]:
 def controller_names() -> list[str]:
     """Every registered controller name, sorted (no module is imported)."""
     return list(_entry_points())
+
+
+def settings_sections() -> list[str]:
+    """Names a scenario's ``[controllers.NAME]`` table may carry: every controller and wrapper."""
+    return sorted({*_entry_points(), *_entry_points(WRAPPER_GROUP)})
 
 
 def split_name(spec: str) -> tuple[str, str | None]:
@@ -54,6 +61,22 @@ def controller_class(spec: str) -> type[Controller]:
     points = _entry_points()
     if name not in points:
         raise ValueError(f"controller: unknown controller {name!r}; expected one of {controller_names()} or 'all'")
+    return _load(points, name)
+
+
+def wrap(controller: Controller, name: str, **settings: Any) -> Controller:
+    """``controller`` behind the wrapper registered as ``name`` (group ``swarm_env.wrappers``).
+
+    Raises:
+        ValueError: an unknown wrapper, or one whose module cannot be imported.
+    """
+    points = _entry_points(WRAPPER_GROUP)
+    if name not in points:
+        raise ValueError(f"wrapper: unknown wrapper {name!r}; expected one of {sorted(points)}")
+    return _load(points, name)(controller, **settings)
+
+
+def _load(points: dict[str, EntryPoint], name: str) -> type[Controller]:
     try:
         cls = points[name].load()
     except ModuleNotFoundError as err:

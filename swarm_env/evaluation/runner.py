@@ -74,9 +74,12 @@ class _Meter:
         self.collisions = self.violations = self.robot_steps = 0
         self.references: list[np.ndarray] = []
         self.max_reference_error = 0.0
+        self.overridden: int | None = None  # robot-steps a safety wrapper overrode (None: no wrapper)
 
     def plan(self, plan: Plan | None, poses: np.ndarray) -> None:
-        """What the controller's plan carries for the record: its current references (``info``)."""
+        """What the controller's plan carries for the record (``info``): references, overridden robots."""
+        if plan is not None and "overridden" in plan.info:
+            self.overridden = (self.overridden or 0) + int(np.count_nonzero(plan.info["overridden"]))
         references = None if plan is None else plan.info.get("references")
         if references is None:
             return
@@ -178,6 +181,9 @@ def _record(
         record["tube_radius"] = round_or_none(tube_radius)
     if meter.references:
         record["max_reference_error"] = round_or_none(meter.max_reference_error)
+    if meter.overridden is not None:
+        record["overridden_robot_steps"] = meter.overridden
+        record["override_rate"] = round_or_none(meter.overridden / max(meter.robot_steps, 1), 5)
     return record
 
 

@@ -21,9 +21,10 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from swarm_env.evaluation.registry import make_controller
+from swarm_env.evaluation.controller import Controller
+from swarm_env.evaluation.registry import make_controller, wrap
 from swarm_env.evaluation.runner import run_episode
-from swarm_env.scenario import load_scenario
+from swarm_env.scenario import Scenario, load_scenario
 
 LINE_SCHEMA = "swarm-eval-episode/1"
 
@@ -41,6 +42,7 @@ class EpisodeTask:
         settings: controller settings given on top of the scenario's ``[controllers.*]``.
         overrides: disturbance overrides (``disturbance``, ``magnitude``, ...).
         max_steps: episode cap (``None``: the scenario's).
+        wrapper: a wrapper around the controller (``"shield"``), or ``None``.
     """
 
     controller: str
@@ -50,12 +52,13 @@ class EpisodeTask:
     settings: dict[str, Any] = field(default_factory=dict)
     overrides: dict[str, Any] = field(default_factory=dict)
     max_steps: int | None = None
+    wrapper: str | None = None
 
     @property
     def key(self) -> str:
         """Identity of the episode in a results file (the group is a label, not part of it)."""
         return json.dumps(
-            [self.controller, self.scenario, self.seed, self.settings, self.overrides, self.max_steps],
+            [self.controller, self.scenario, self.seed, self.settings, self.overrides, self.max_steps, self.wrapper],
             sort_keys=True,
             default=_jsonable,
         )
@@ -74,6 +77,7 @@ def grid(
     settings_for: Callable[[str], dict[str, Any]],
     overrides: dict[str, Any],
     max_steps: int | None,
+    wrapper: str | None = None,
 ) -> list[EpisodeTask]:
     """Every (controller, scenario, seed) task, controller-major, in a stable order.
 
@@ -84,10 +88,11 @@ def grid(
         settings_for: the settings each controller receives.
         overrides: disturbance overrides for every scenario.
         max_steps: episode cap.
+        wrapper: a wrapper for every controller (``"shield"``), or ``None``.
     """
     scenarios, seeds = list(scenarios), list(seeds)
     return [
-        EpisodeTask(name, scenario, group, seed, settings_for(name), dict(overrides), max_steps)
+        EpisodeTask(name, scenario, group, seed, settings_for(name), dict(overrides), max_steps, wrapper)
         for name in controllers
         for group, names in scenarios
         for scenario in names
@@ -105,15 +110,23 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
     scenario and settings; :func:`~swarm_env.evaluation.runner.run_episode` resets it, so an
     episode never sees the previous one.
     """
-    build_key = json.dumps([task.controller, task.scenario, task.settings, task.overrides], default=_jsonable)
+    build_key = json.dumps(
+        [task.controller, task.scenario, task.settings, task.overrides, task.wrapper], default=_jsonable
+    )
     if _WORKER_CACHE.get("key") != build_key:
         scenario = load_scenario(task.scenario)
         if task.overrides:
             scenario = scenario.with_overrides(**task.overrides)
-        controller = make_controller(task.controller, scenario, **task.settings)
+        controller = build(task.controller, scenario, task.settings, task.wrapper)
         _WORKER_CACHE.update(key=build_key, scenario=scenario, controller=controller)
     episode = run_episode(_WORKER_CACHE["controller"], _WORKER_CACHE["scenario"], task.seed, max_steps=task.max_steps)
     return {"schema": LINE_SCHEMA, "key": task.key, **asdict(task), **episode.record}
+
+
+def build(name: str, scenario: Scenario, settings: dict[str, Any], wrapper: str | None) -> Controller:
+    """Controller ``name`` with ``settings`` for ``scenario``, behind ``wrapper`` when given."""
+    controller = make_controller(name, scenario, **settings)
+    return wrap(controller, wrapper) if wrapper else controller
 
 
 def read_lines(path: Path) -> list[dict[str, Any]]:
@@ -150,8 +163,10 @@ def _serial(tasks: list[EpisodeTask], workers: int) -> Iterator[dict[str, Any]]:
 
 
 def _process_pool(tasks: list[EpisodeTask], workers: int) -> Iterator[dict[str, Any]]:
-    # spawn: workers start clean (no inherited threads or solver state), on every platform alike
-    context = multiprocessing.get_context("spawn")
+    # fork where the platform has it: workers inherit the imported packages instead of paying
+    # seconds of imports each (torch, cvxpy); elsewhere spawn. Outcomes do not depend on it.
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
         pending = {pool.submit(run_task, task) for task in tasks}
         while pending:

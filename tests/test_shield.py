@@ -1,0 +1,123 @@
+"""The safety shield: proposals kept when safe, minimal exact overrides otherwise, no collision behind it."""
+
+import itertools
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from baselines.random_policy import RandomController
+from baselines.shield import ShieldedController, _ShieldEngine
+from baselines.switching import NominalMPC
+from swarm_env import builtin_scenarios, load_scenario, random_scenario
+from swarm_env.dynamics import step
+from swarm_env.evaluation import run_episode
+from swarm_env.evaluation.sweep import grid, run_sweep
+from swarm_env.geometry import face_normals, polytope_margin
+
+BOUNDED = {"disturbance": "multiplicative", "distribution": "bounded", "magnitude": 0.4}
+
+
+def _safe(scenario, poses, motions, bound, faces=8):
+    """Independent check of SPEC 10's safe set for a joint motion: one step of eq. (8), margins (14)."""
+    robot = scenario.robot
+    nxt = step(poses, robot.v[motions], robot.omega[motions], scenario.dt)[:, :2]
+    d = bound[motions]
+    normals = face_normals(faces)
+    moving = robot.v[motions] != 0
+    for i in np.flatnonzero(moving):
+        for c, r in zip(scenario.obstacle_centers, scenario.obstacle_radii, strict=True):
+            if polytope_margin(nxt[i], c, r + robot.radius, normals) < d[i]:
+                return False
+    for i, j in itertools.combinations(range(len(poses)), 2):
+        if polytope_margin(nxt[i], nxt[j], 2 * robot.radius, normals) < d[i] + d[j]:
+            return False
+    return True
+
+
+def _brute_force(scenario, poses, proposed, bound):
+    """Fewest overrides among all M^N safe joint motions, and the best one-step cost among those."""
+    best = None
+    for motions in itertools.product(range(scenario.robot.n_motions), repeat=len(poses)):
+        motions = np.array(motions)
+        if not _safe(scenario, poses, motions, bound):
+            continue
+        nxt = step(poses, scenario.robot.v[motions], scenario.robot.omega[motions], scenario.dt)[:, :2]
+        key = (int((motions != proposed).sum()), float(((nxt - scenario.goals) ** 2).sum()))
+        best = key if best is None or key < best else best
+    return best
+
+
+def _crowded(seed):
+    """A scenario and poses where robots and obstacles are close: many proposals are unsafe."""
+    scenario = random_scenario(4, 3, seed=seed, arena_size=2.0, min_spacing=0.13).with_overrides(**BOUNDED)
+    rng = np.random.default_rng(seed)
+    poses = scenario.starts.copy()
+    poses[:, 2] = rng.uniform(-np.pi, np.pi, len(poses))
+    return scenario, poses
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), proposal=st.integers(0, 15))
+def test_safe_proposals_pass_unchanged_and_unsafe_ones_get_the_fewest_overrides(seed, proposal):
+    scenario, poses = _crowded(seed)
+    engine = _ShieldEngine(scenario)
+    proposed = np.array([(proposal >> i) & 1 for i in range(4)])
+    motions, status, _ = engine.shield(poses, proposed, None)
+    assert status == "optimal"
+    assert _safe(scenario, poses, motions, engine.disturbance_bound)
+    if _safe(scenario, poses, proposed, engine.disturbance_bound):
+        np.testing.assert_array_equal(motions, proposed)
+    overrides, cost = _brute_force(scenario, poses, proposed, engine.disturbance_bound)
+    assert int((motions != proposed).sum()) == overrides
+    nxt = step(poses, scenario.robot.v[motions], scenario.robot.omega[motions], scenario.dt)[:, :2]
+    assert float(((nxt - scenario.goals) ** 2).sum()) == pytest.approx(cost, abs=1e-9)
+
+
+def test_ties_follow_the_policy_probability():
+    scenario = load_scenario("three_motions").with_overrides(**BOUNDED)
+    engine = _ShieldEngine(scenario)
+    poses = scenario.starts.copy()
+    # robot 0 1 cm below the first obstacle's disc, heading -10 degrees: the right-hand backward arc
+    # (motion 1) enters the tightened octagon, the mirrored one (motion 2) and spinning do not
+    centre, radius = scenario.obstacle_centers[0], scenario.obstacle_radii[0]
+    poses[0] = [centre[0], centre[1] - (radius + scenario.robot.radius + 0.01), -0.175]
+    proposed = np.array([1, 0, 0])
+    safe = [m for m in range(3) if _safe(scenario, poses, np.array([m, 0, 0]), engine.disturbance_bound)]
+    assert 1 not in safe and len(safe) >= 2, "the setup must leave a choice between overrides"
+    for favourite in safe:
+        preference = np.full((3, 3), 0.1)
+        preference[0, favourite] = 0.8
+        motions, _, _ = engine.shield(poses, proposed, preference)
+        assert motions[0] == favourite and (motions[1:] == 0).all()
+
+
+def test_the_nominal_mpc_episode_is_the_same_with_and_without_the_shield():
+    scenario = load_scenario("thesis")
+    plain = run_episode(NominalMPC(scenario), scenario, seed=0)
+    shielded = run_episode(ShieldedController(NominalMPC(scenario)), scenario, seed=0)
+    np.testing.assert_array_equal(plain.trajectory, shielded.trajectory)
+    assert shielded.record["overridden_robot_steps"] == 0 and plain.record["success"]
+
+
+@pytest.mark.slow
+def test_random_motions_behind_the_shield_never_collide():
+    names = [*builtin_scenarios(), *(f"random:N=5,obstacles=3,seed={k},arena=2.5" for k in range(900, 906))]
+    tasks = grid(["random"], [(n, [n]) for n in names], range(4), lambda _: {}, BOUNDED, 400, "shield")
+    lines = run_sweep(tasks, show_progress=False)
+    assert len(lines) == 4 * len(names)
+    assert sum(line["collisions"] for line in lines) == 0
+    assert min(line["min_robot_clearance"] for line in lines if line["min_robot_clearance"] is not None) >= 0
+    assert min(line["min_obstacle_clearance"] for line in lines if line["min_obstacle_clearance"] is not None) >= 0
+    assert sum(line["overridden_robot_steps"] for line in lines) > 0  # the shield did have work to do
+    unshielded = run_sweep([t.__class__(**{**t.__dict__, "wrapper": None}) for t in tasks], show_progress=False)
+    assert sum(line["collisions"] > 0 for line in unshielded) > 0  # the random policy alone does collide
+
+
+def test_the_spinning_floor_is_always_available_under_multiplicative_disturbance():
+    scenario = load_scenario("crowd").with_overrides(**BOUNDED)
+    shielded = ShieldedController(RandomController(scenario))
+    assert shielded.engine.disturbance_bound[0] == 0.0 and shielded.name == "random+shield"
+    episode = run_episode(shielded, scenario, seed=1, max_steps=200)
+    assert episode.record["collisions"] == 0 and episode.record["fallbacks"] == 0
