@@ -29,7 +29,9 @@ def build_scenario(
     raw = load_scenario("thesis").to_dict()
     raw.update(
         name=name,
-        robots=[{"start": [float(v) for v in s], "goal": [float(v) for v in g]} for s, g in zip(starts, goals, strict=True)],
+        robots=[
+            {"start": [float(v) for v in s], "goal": [float(v) for v in g]} for s, g in zip(starts, goals, strict=True)
+        ],
         obstacles=[{"center": [float(v) for v in c], "radius": float(r)} for c, r in obstacles],
         controllers={},
     )

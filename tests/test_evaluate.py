@@ -6,6 +6,7 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import build_scenario
 
 from baselines.greedy import GreedyController
 from swarm_env import load_scenario
@@ -14,7 +15,6 @@ from swarm_env.evaluation.cli import main as swarm_eval
 from swarm_env.evaluation.controller import Controller, Plan
 from swarm_env.evaluation.runner import constraint_violations, evaluate, run_episode
 from swarm_env.geometry import min_clearances
-from conftest import build_scenario
 
 REQUIRED_EPISODE_KEYS = {
     "seed",
