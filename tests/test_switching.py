@@ -51,6 +51,10 @@ def _strategies(kind, bound, variance, sigma0, epsilon, quantile):
         return Propagation(), StageCost(), Margin()
     if kind == "robust":
         return BallPropagation(np.asarray(bound)), WorstCaseCost(), BallMargin()
+    if kind == "robust_tightening_only":  # the ablation's halves of the robust design
+        return BallPropagation(np.asarray(bound)), StageCost(), BallMargin()
+    if kind == "robust_cost_only":
+        return BallPropagation(np.asarray(bound)), WorstCaseCost(), Margin()
     return VariancePropagation(np.asarray(variance), sigma0), ExpectedCost(), ChanceMargin(epsilon, quantile)
 
 
@@ -457,3 +461,39 @@ def test_rotated_sequence_table_equals_exact_stepping_of_every_sequence(motions)
         m = ctrl.sequences[:, k]
         p = step(p, sc.robot.v[m], sc.robot.omega[m], sc.dt)
         np.testing.assert_allclose(got[:, :, k], p[..., :2], atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", CASES[:20])
+def test_robust_ablation_halves_are_the_brute_force_optimum_of_their_own_design(seed):
+    """``cost="nominal"`` keeps tightening (14) with cost (9); ``tightening=False`` keeps cost (13) with (10)."""
+    n, horizon, faces, blocking, starts, goals, obstacles, magnitude = random_case(seed)
+    settings = {"horizon": horizon, "faces": faces, "blocking": blocking}
+    sc = _scenario(
+        starts, goals, obstacles, {"kind": "multiplicative", "distribution": "bounded", "magnitude": magnitude}
+    )
+    bound = magnitude * np.abs(THESIS.robot.v) * THESIS.dt
+    for kind, extra in (("robust_tightening_only", {"cost": "nominal"}), ("robust_cost_only", {"tightening": False})):
+        expected, _ = brute_force(sc, starts, kind, horizon, faces, blocking, bound=bound)
+        # a generous search budget: the check is of the optimum, not of the 50 ms real-time budget
+        plan = RobustMPC(sc, **settings, **extra, time_limit=30.0).plan(starts)
+        if math.isinf(expected):
+            assert plan.status == "infeasible", kind
+            continue
+        assert plan.status == "optimal", (kind, plan.info)
+        assert plan.cost == pytest.approx(expected, abs=1e-9, rel=0), kind
+
+
+def test_robust_without_both_halves_plans_as_the_nominal_mpc():
+    """Nominal cost and no tightening leave the robust MPC with nothing of its own: the nominal plan."""
+    sc = THESIS.with_overrides(disturbance="multiplicative", distribution="bounded", magnitude=0.4)
+    stripped = RobustMPC(sc, cost="nominal", tightening=False)
+    nominal = NominalMPC(sc)
+    for k in range(5):
+        poses = sc.starts + np.array([0.05 * k, -0.03 * k, 0.4 * k])
+        a, b = stripped.plan(poses), nominal.plan(poses)
+        np.testing.assert_array_equal(a.motions, b.motions)
+        assert a.cost == pytest.approx(b.cost, abs=1e-12)
+    with pytest.raises(ValueError, match="cost: expected one of \\('worst_case', 'nominal'\\), got 'squared'"):
+        RobustMPC(sc, cost="squared")
+    with pytest.raises(ValueError, match="tightening"):
+        RobustMPC(sc, tightening="yes")
