@@ -5,7 +5,15 @@ import pytest
 pytest.importorskip("benchmarl")
 
 import torch  # noqa: E402
-from benchmarl.algorithms import IppoConfig, MappoConfig  # noqa: E402
+from benchmarl.algorithms import (  # noqa: E402
+    IppoConfig,
+    IqlConfig,
+    IsacConfig,
+    MappoConfig,
+    MasacConfig,
+    QmixConfig,
+    VdnConfig,
+)
 from benchmarl.experiment import Experiment, ExperimentConfig  # noqa: E402
 from benchmarl.models import MlpConfig  # noqa: E402
 
@@ -42,13 +50,20 @@ def test_refusals():
         ParkingTask.THESIS.get_task().get_env_fun(2, True, 0, "cpu")
 
 
-def _experiment(algorithm, tmp_path, frames=48):
+#: BenchMARL's algorithms for discrete actions (MADDPG and IDDPG are continuous only).
+DISCRETE = [MappoConfig, IppoConfig, MasacConfig, IsacConfig, QmixConfig, VdnConfig, IqlConfig]
+
+
+def _experiment(algorithm, tmp_path, member=ParkingTask.THESIS, frames=48):
     config = ExperimentConfig.get_from_yaml()
     config.max_n_frames = 2 * frames
-    config.on_policy_collected_frames_per_batch = frames
-    config.on_policy_n_envs_per_worker = 4  # the native env's batch size
+    config.on_policy_collected_frames_per_batch = config.off_policy_collected_frames_per_batch = frames
+    config.on_policy_n_envs_per_worker = config.off_policy_n_envs_per_worker = 4  # the native env's batch size
     config.on_policy_minibatch_size = 16
     config.on_policy_n_minibatch_iters = 1
+    config.off_policy_n_optimizer_steps = 2
+    config.off_policy_train_batch_size = 16
+    config.off_policy_memory_size = 1000
     config.evaluation = True
     config.evaluation_interval = frames
     config.evaluation_episodes = 2
@@ -57,7 +72,7 @@ def _experiment(algorithm, tmp_path, frames=48):
     config.create_json = False
     config.checkpoint_at_end = False
     config.save_folder = str(tmp_path)
-    task = ParkingTask.THESIS.get_task({"scenario": "thesis", "max_steps": 6})
+    task = member.get_task({"scenario": member.name.lower(), "max_steps": 6})
     return Experiment(
         task=task,
         algorithm_config=algorithm.get_from_yaml(),
@@ -77,3 +92,12 @@ def test_tiny_experiment_trains(algorithm, tmp_path):
     assert experiment.total_frames == 96
     after = list(experiment.policy.parameters())
     assert any(not torch.equal(b, a) for b, a in zip(before, after, strict=True))  # the policy was trained
+
+
+@pytest.mark.parametrize("member", list(ParkingTask))
+@pytest.mark.parametrize("algorithm", DISCRETE)
+def test_every_discrete_algorithm_runs_on_every_scenario(algorithm, member, tmp_path):
+    torch.set_num_threads(1)
+    experiment = _experiment(algorithm, tmp_path, member)
+    experiment.run()
+    assert experiment.total_frames == 96
