@@ -112,3 +112,24 @@ def test_refusals():
         BatchedParkingEnv("thesis", num_envs=0)
     with pytest.raises(ValueError, match="unknown argument"):
         BatchedParkingEnv("thesis", num_envs=2, colour="red")
+
+
+def test_staggered_ends_keep_each_steps_record(make_scenario):
+    # Two robots 0.02 m apart beyond contact, robot_1 ahead of robot_0: its backward arc closes the gap
+    # only in the slot that plays it, so the slots end at different steps (a partial reset).
+    scenario = make_scenario([[0.0, 0.0, 0.0], [0.13, 0.0, 0.0]], [[1.0, 1.0], [-1.0, -1.0]])
+    env = BatchedParkingEnv(scenario, num_envs=2, seed=0, max_steps=50)
+    sim = BatchedParking(scenario, num_envs=2, max_steps=50)
+    actions = np.zeros((6, 2, 2), dtype=np.int64)
+    actions[:, 0, 1] = 1  # slot 0: robot_1 drives its arc until it hits robot_0; slot 1 spins
+    steps, after = _play(env, actions)
+    sim.reset(seed=0)
+    ended = []
+    for a, step, first in zip(actions, steps, after, strict=True):
+        obs, _, terminated, truncated, info = sim.step(a)
+        done = terminated | truncated
+        ended.append(done.tolist())
+        final = np.where(done[:, None, None], info.get("final_obs", obs), obs)
+        assert step["next", "robot", "observation"].numpy().tobytes() == final.tobytes()
+        assert first.numpy().tobytes() == obs.tobytes()
+    assert [True, False] in ended and [True, True] not in ended and [False, True] not in ended
