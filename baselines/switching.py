@@ -317,10 +317,12 @@ class SwitchingMPC(Controller):
         n = len(positions)
         i, j = np.triu_indices(n, k=1)
         if self.settings.prune and n > 1:
-            masked = np.where(feasible[:, :, None, None], positions, np.nan)
-            lo, hi = np.nanmin(masked, axis=1), np.nanmax(masked, axis=1)  # (N, N_p, 2)
+            where = feasible[:, :, None, None]
+            lo = positions.min(axis=1, where=where, initial=np.inf)  # (N, N_p, 2)
+            hi = positions.max(axis=1, where=where, initial=-np.inf)
             centre = 0.5 * (lo + hi)
-            radius = np.sqrt(np.nanmax(((masked - centre[:, None]) ** 2).sum(axis=-1), axis=1))  # (N, N_p)
+            spread = ((positions - centre[:, None]) ** 2).sum(axis=-1)  # (N, S, N_p)
+            radius = np.sqrt(spread.max(axis=1, where=feasible[:, :, None], initial=0.0))  # (N, N_p)
             gap = np.linalg.norm(centre[i] - centre[j], axis=-1) - radius[i] - radius[j]  # (P, N_p)
             near = gap * self._cos_half - self._pair_rho < self._pair_max + _PRUNE_TOL
             keep = near.any(axis=-1)
@@ -469,11 +471,14 @@ class _GroupSearch:
         self.order = sorted(group, key=lambda r: (-len(neighbours[r]), r))
         self.later = [[q for q in self.order[k + 1 :] if q in neighbours[r]] for k, r in enumerate(self.order)]
         self.cand, self.sorted_cost, self.sorted_pos, self.sorted_unc = {}, {}, {}, {}
+        self.sorted_proj: dict[int, np.ndarray] = {}
         for r in group:
             idx = np.flatnonzero(feasible[r])
             idx = idx[np.argsort(costs[r, idx], kind="stable")]
             self.cand[r], self.sorted_cost[r] = idx, costs[r, idx]
             self.sorted_pos[r], self.sorted_unc[r] = positions[r, idx], engine.uncertainty[idx]
+            # Face projections h_f . p once per candidate: a pair check is then a subtraction and a max.
+            self.sorted_proj[r] = self.sorted_pos[r] @ engine._normals.T  # (S_r, N_p, n)
         self._rows: dict[tuple[int, int, int], np.ndarray] = {}
         self.best_cost = math.inf
         self.best: dict[int, int] = {}
@@ -485,11 +490,33 @@ class _GroupSearch:
         key = (r, pos, q)
         hit = self._rows.get(key)
         if hit is None:
-            hit = self.engine.pair_feasible(
-                self.sorted_pos[q], self.sorted_unc[q], self.sorted_pos[r][pos], self.sorted_unc[r][pos]
-            )
+            hit = self._pair_row(r, pos, q)
             self._rows[key] = hit
         return hit
+
+    def _pair_row(self, r: int, pos: int, q: int) -> np.ndarray:
+        """The pair constraint of eq. (10) between candidate ``pos`` of ``r`` and every candidate of ``q``.
+
+        The ``n``-gon lies between its inscribed disc (radius ``rho``) and its circumscribed one
+        (``rho / cos(pi / n)``), so ``max_f h_f . d`` lies in ``[|d| cos(pi / n), |d|]`` for the
+        offset ``d = p_q - p_r``: the distance decides most (candidate, step) entries, and only
+        the band in between needs the face projections. The slack keeps rounding out of the
+        shortcut: the result is the face test's.
+        """
+        engine = self.engine
+        offset = self.sorted_pos[q] - self.sorted_pos[r][pos]  # (S_q, N_p, 2)
+        distance = np.sqrt((offset**2).sum(axis=-1))  # (S_q, N_p)
+        need = engine.margin.pair(self.sorted_unc[q], self.sorted_unc[r][pos]) + engine._pair_rho
+        ok = distance * engine._cos_half >= need + _PRUNE_TOL
+        band = ~ok & (distance >= need - _PRUNE_TOL)
+        if band.any():
+            s_idx, k_idx = np.nonzero(band)
+            diff = self.sorted_proj[q][s_idx, k_idx] - self.sorted_proj[r][pos, k_idx]  # (B, n)
+            margins = diff.max(axis=-1)
+            if not engine._symmetric:
+                margins = np.minimum(margins, -diff.min(axis=-1))
+            ok[s_idx, k_idx] = margins >= need[s_idx, k_idx]
+        return ok.all(axis=-1)
 
     def run(self, deadline: float) -> tuple[np.ndarray | None, bool]:
         """Search until done or ``deadline`` (``time.perf_counter`` seconds).
