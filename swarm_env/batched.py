@@ -163,6 +163,8 @@ class BatchedParking:
         self._restart(np.ones(self.num_envs, dtype=bool))
         m = self._measured
         infos = {"pose": self.poses.copy(), "distance": m.distance, "parked": m.parked, "collided": m.collided}
+        if self.task.masker is not None:
+            infos["action_mask"] = self.task.masker(self.poses)
         return self.task.observe(self.poses, m), infos
 
     def _restart(self, mask: np.ndarray) -> None:
@@ -270,7 +272,19 @@ class BatchedParking:
                 obs = np.where(done[:, None, None], first, obs)
             else:
                 self._ended |= done
+        if task.masker is not None:  # of the poses the next actions start from (after any restart)
+            infos["action_mask"] = task.masker(poses)
         return obs, rewards, terminated, truncated, infos
+
+    def action_masks(self) -> np.ndarray:
+        """``(B, N, M)`` int8: the motions allowed at the current poses (:mod:`swarm_env.masks`).
+
+        Raises:
+            ValueError: the simulator was built without ``action_mask=True``.
+        """
+        if self.task.masker is None:
+            raise ValueError("action_masks: build the simulator with action_mask=True")
+        return self.task.masker(self.poses)
 
     def memory_bytes(self) -> int:
         """Bytes held by the per-episode state arrays (poses, noise blocks, counters, measurements)."""

@@ -114,7 +114,12 @@ class ParkingEnv(ParallelEnv):
 
     After the end ``agents`` is empty; call ``reset()``. ``infos[agent]`` is
     ``{{"pose": (3,), "goal": (2,), "distance": float, "parked": bool, "collided": bool}}``,
-    the arrays fresh and writable at every step.
+    the arrays fresh and writable at every step. With ``action_mask=True`` it also holds
+    ``"action_mask"``: ``int8`` of length ``M``, 1 for the motions whose one-step worst-case
+    position stays safe against the obstacles and against every neighbour's one-step
+    reachable set (:mod:`swarm_env.masks`; sound for simultaneous moves without
+    coordination; spinning always allowed under multiplicative noise), for PettingZoo's
+    ``TerminateIllegalWrapper``, TorchRL's ``use_mask=True`` and MaskablePPO.
 
     ## Arguments
 
@@ -134,6 +139,7 @@ class ParkingEnv(ParallelEnv):
     - ``n_neighbors`` (3), ``n_obstacles_observed`` (3): observation slots.
     - ``progress_weight`` (1.0), ``park_bonus`` (10.0), ``time_penalty`` (0.01),
       ``collision_penalty`` (20.0): reward weights.
+    - ``action_mask`` (``False``): add the action masks to the infos.
 
     Every value is validated like a scenario file; an unknown argument or a bad value raises
     ``ValueError`` naming it.
@@ -300,10 +306,14 @@ class ParkingEnv(ParallelEnv):
             info["collided"][0].tolist(),
             strict=True,
         )
-        return {
+        infos = {
             agent: {"pose": pose, "goal": goal, "distance": distance, "parked": parked, "collided": collided}
             for agent, pose, goal, distance, parked, collided in rows
         }
+        if "action_mask" in info:
+            for agent, mask in zip(self.possible_agents, info["action_mask"][0], strict=True):
+                infos[agent]["action_mask"] = mask
+        return infos
 
     def _reject(self, actions: Any) -> None:
         """Raise the ``ValueError`` describing why ``actions`` is not a valid action dict."""

@@ -232,6 +232,10 @@ def scenario_from_dict(raw: dict[str, Any], source: str = "<dict>") -> Scenario:
         )
 
 
+#: Index of the spinning motion: the safe fallback, never displaced by a multiplicative disturbance.
+SAFE_MOTION = 0
+
+
 def _read_robot(raw: Any) -> RobotModel:
     """The ``[robot]`` table; motion 0 must spin on the spot (the safe fallback)."""
     check_table("robot", raw, _ROBOT_KEYS, _ROBOT_KEYS)
@@ -248,7 +252,7 @@ def _read_robot(raw: Any) -> RobotModel:
         if abs(left) > 1 or abs(right) > 1:
             raise ValueError(f"robot.motions[{i}]: wheel speeds are fractions of v_max in [-1, 1], got {m!r}")
         motions.append((left, right))
-    if motions[0][0] + motions[0][1] != 0:
+    if motions[SAFE_MOTION][0] + motions[SAFE_MOTION][1] != 0:
         raise ValueError(
             "robot.motions[0]: motion 0 is the safe fallback and must not translate (left = -right), "
             f"got {list(motions[0])!r}"

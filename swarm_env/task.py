@@ -22,8 +22,9 @@ import numpy as np
 from gymnasium import spaces
 
 from swarm_env.geometry import disc_clearances
+from swarm_env.masks import ActionMasker
 from swarm_env.scenario import Scenario, load_scenario
-from swarm_env.validation import check_choice, check_int, check_number
+from swarm_env.validation import check_bool, check_choice, check_int, check_number
 
 #: Keyword overrides forwarded to :meth:`Scenario.with_overrides`.
 SCENARIO_OVERRIDES = ("max_steps", "dt", "goal_tolerance", "disturbance", "distribution", "magnitude", "heading")
@@ -129,6 +130,8 @@ class TaskSettings:
             leaving it, so oscillating across the boundary earns nothing.
         time_penalty: cost per step for each robot not parked (the team wants to finish).
         collision_penalty: cost per step for each robot in collision (true geometry).
+        action_mask: put the allowed motions of every robot in the infos (``action_mask``,
+            ``int8`` of length ``M``; :mod:`swarm_env.masks`, SPEC section 10).
     """
 
     collision: str = "terminate"
@@ -138,9 +141,11 @@ class TaskSettings:
     park_bonus: float = 10.0
     time_penalty: float = 0.01
     collision_penalty: float = 20.0
+    action_mask: bool = False
 
     def __post_init__(self) -> None:
         check_choice("collision", self.collision, COLLISION_MODES)
+        check_bool("action_mask", self.action_mask)
         for name in ("n_neighbors", "n_obstacles_observed"):
             check_int(name, getattr(self, name), 0)
         for name in ("progress_weight", "park_bonus", "time_penalty", "collision_penalty"):
@@ -419,6 +424,7 @@ class Task:
         self.obstacles = min(settings.n_obstacles_observed, k)
         self._seen = self.neighbors + self.obstacles
         self._terminate_on_collision = settings.collision == "terminate"
+        self.masker = ActionMasker(scenario) if settings.action_mask else None
         self._build_measurement(num_envs)
         self._build_gather(num_envs)
         self._build_observation_index(num_envs)

@@ -321,8 +321,22 @@ class ParkingVecEnv(VecEnv):
         for i in self._indices(indices):
             self._attributes[i // self.n_robots][attr_name] = value
 
+    def action_masks(self) -> np.ndarray:
+        """``(num_envs, M)`` bool: each robot's allowed motions (sb3-contrib's MaskablePPO reads them).
+
+        Needs the adapter built with ``action_mask=True`` (SPEC section 10, :mod:`swarm_env.masks`).
+        """
+        return np.concatenate([sim.action_masks() for sim in self.sims]).reshape(self.num_envs, -1).astype(bool)
+
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any):
-        """Call ``method_name`` once per distinct simulator; its result is repeated for each index."""
+        """Call ``method_name`` once per distinct simulator; its result is repeated for each index.
+
+        ``action_masks`` (what MaskablePPO asks every sub-environment for) answers each robot
+        with its own mask instead.
+        """
+        if method_name == "action_masks":
+            masks = self.action_masks()
+            return [masks[i] for i in self._indices(indices)]
         results = {id(sim): getattr(sim, method_name)(*method_args, **method_kwargs) for sim in self._distinct(indices)}
         return [results[id(self._sim_of(i)[1])] for i in self._indices(indices)]
 

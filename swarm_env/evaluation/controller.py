@@ -19,11 +19,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from swarm_env.scenario import Scenario, load_scenario
+from swarm_env.scenario import SAFE_MOTION, Scenario, load_scenario
 
 #: Statuses for which the plan's first motions are applied.
 APPLIED_STATUSES = ("optimal", "time_limit", "feasible")
-SAFE_MOTION = 0
 
 
 @dataclass

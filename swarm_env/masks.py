@@ -1,0 +1,67 @@
+"""Action masks (SPEC section 10): the motions each robot may take without coordination.
+
+Motion ``m`` is allowed for robot ``i`` when its one-step worst-case position, the nominal
+step of eq. (8) grown by the disturbance bound ``D_M(m)``, stays outside every obstacle
+polytope of eq. (10) and outside the pair polytope around **every** position the neighbour
+``j`` can reach in one step (each of its motions ``m'``, grown by ``D_M(m')``): the robust
+margin (14) against the neighbour's whole one-step reachable set. So when every robot picks an
+allowed motion at the same time, each pair keeps ``h . (p_i - p_j) >= 2 R + D_M(m) + D_M(m')``
+for the motions actually taken, and no collision follows: sound for simultaneous moves with
+no coordination, at the price of conservatism.
+
+Under the multiplicative model the spinning motion is never displaced and is always allowed
+(the neighbours' checks already cover a robot that stays). Under additive noise spinning
+drifts too; when a robot has no allowed motion at all, spinning is allowed anyway (the least
+displacement) and no guarantee is made for that step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm_env.dynamics import step
+from swarm_env.geometry import face_normals, polytope_margin
+from swarm_env.scenario import SAFE_MOTION, Scenario
+
+DEFAULT_FACES = 8
+
+
+class ActionMasker:
+    """Computes ``(B, N, M)`` action masks for a scenario (its robot, obstacles and disturbance bound).
+
+    Args:
+        scenario: the task; the disturbance bound is its ``displacement_bound`` per motion
+            (the 3-sigma value for gaussian noise).
+        faces: sides of the polytopes of eq. (10).
+    """
+
+    def __init__(self, scenario: Scenario, faces: int = DEFAULT_FACES) -> None:
+        robot = scenario.robot
+        self.scenario = scenario
+        self.normals = face_normals(faces)
+        self.v, self.omega, self.dt = robot.v, robot.omega, scenario.dt
+        self.bound = scenario.disturbance.displacement_bound(robot.v, scenario.dt)  # (M,)
+        self.spin_always = self.bound[SAFE_MOTION] == 0.0 and robot.v[SAFE_MOTION] == 0.0
+        self.centers = scenario.obstacle_centers  # (K, 2)
+        self.obstacle_rho = scenario.obstacle_radii + robot.radius  # (K,)
+        self.pair_rho = 2.0 * robot.radius
+        n = scenario.n_robots
+        self.others = ~np.eye(n, dtype=bool)[:, :, None, None]  # (N, N, 1, 1): j != i
+
+    def __call__(self, poses: np.ndarray) -> np.ndarray:
+        """``(B, N, M)`` int8: 1 where the motion is allowed, for poses ``(B, N, 3)``."""
+        nxt = step(poses[..., None, :], self.v, self.omega, self.dt)[..., :2]  # (B, N, M, 2)
+        ok = np.ones(nxt.shape[:-1], dtype=bool)
+        if len(self.centers):
+            margins = polytope_margin(nxt[..., None, :], self.centers, self.obstacle_rho, self.normals)  # (B,N,M,K)
+            ok &= (margins >= self.bound[:, None]).all(axis=-1)
+        if nxt.shape[1] > 1:
+            rel = nxt[:, :, None, :, None, :] - nxt[:, None, :, None, :, :]  # (B, N_i, N_j, M, M', 2)
+            margins = (rel @ self.normals.T).max(axis=-1) - self.pair_rho  # (B, N_i, N_j, M, M')
+            needed = self.bound[:, None] + self.bound[None, :]  # (M, M')
+            ok &= ((margins >= needed) | ~self.others).all(axis=(2, 4))
+        if self.spin_always:
+            ok[..., SAFE_MOTION] = True
+        else:
+            ok[..., SAFE_MOTION] |= ~ok.any(axis=-1)  # no safe motion: spin, the least displacement
+        return ok.astype(np.int8)

@@ -1,0 +1,86 @@
+"""Action masks (SPEC 10): motions drawn from the masks never collide; the env exposes them as PettingZoo expects."""
+
+import numpy as np
+import pytest
+from pettingzoo.utils.wrappers import TerminateIllegalWrapper
+
+from swarm_env import builtin_scenarios, load_scenario, parking_v0
+from swarm_env.batched import BatchedParking
+from swarm_env.dynamics import step
+from swarm_env.geometry import face_normals, polytope_margin
+from swarm_env.masks import ActionMasker
+
+BOUNDED = {"disturbance": "multiplicative", "distribution": "bounded", "magnitude": 0.4}
+
+
+def _masked_random_episode(scenario, seed, steps):
+    env = parking_v0.parallel_env(scenario, action_mask=True, collision="continue", max_steps=steps, **BOUNDED)
+    _, infos = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    collided = 0
+    while env.agents:
+        actions = {a: int(rng.choice(np.flatnonzero(infos[a]["action_mask"]))) for a in env.agents}
+        _, _, _, _, infos = env.step(actions)
+        collided += any(info["collided"] for info in infos.values())
+    return collided
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [*builtin_scenarios(), "random:N=6,obstacles=4,seed=777,arena=2.5"])
+def test_random_motions_drawn_from_the_masks_never_collide(name):
+    assert sum(_masked_random_episode(name, seed, 300) for seed in range(4)) == 0
+
+
+def test_the_mask_is_the_worst_case_rule_by_hand():
+    scenario = load_scenario("thesis").with_overrides(**BOUNDED)
+    masker = ActionMasker(scenario)
+    poses = scenario.starts.copy()[None]
+    # robot 0 just below the first obstacle's disc, facing so that its backward arc enters it
+    centre, radius = scenario.obstacle_centers[0], scenario.obstacle_radii[0]
+    poses[0, 0] = [centre[0], centre[1] - (radius + 0.055 + 0.01), -np.pi / 2]
+    mask = masker(poses)[0]
+    assert mask.dtype == np.int8 and mask.shape == (3, 2) and (mask[:, 0] == 1).all()
+    nxt = step(poses[0, 0], scenario.robot.v[1], scenario.robot.omega[1], 0.1)[:2]
+    margin = polytope_margin(nxt, centre, radius + 0.055, face_normals(8))
+    assert margin < 0.0068  # the arc would end inside the tightened octagon
+    assert mask[0, 1] == 0 and (mask[1:, 1] == 1).all()
+
+
+def test_a_neighbour_s_whole_reachable_set_is_avoided():
+    scenario = load_scenario("thesis").with_overrides(**BOUNDED)
+    masker = ActionMasker(scenario)
+    poses = scenario.starts.copy()[None]
+    poses[0, 1, :2] = poses[0, 0, :2] + [0.125, 0.0]  # 1.5 cm apart (surface to surface), both heading +x
+    mask = masker(poses)[0]
+    # each robot's arc has to keep 2 R + D_M + D_M' from wherever the other can be
+    decided = []
+    for i, j in ((0, 1), (1, 0)):
+        me = step(poses[0, i], scenario.robot.v[1], scenario.robot.omega[1], 0.1)[:2]
+        options = step(np.repeat(poses[0, j][None], 2, 0), scenario.robot.v, scenario.robot.omega, 0.1)[:, :2]
+        worst = min(
+            polytope_margin(me, o, 0.11, face_normals(8)) - 0.0068 - d
+            for o, d in zip(options, [0, 0.0068], strict=True)
+        )
+        assert (worst >= 0) == bool(mask[i, 1])
+        decided.append(bool(mask[i, 1]))
+    assert decided == [True, False]  # backward arcs: robot 0 backs away from robot 1, robot 1 into robot 0
+
+
+def test_env_batched_and_terminate_illegal_wrapper_agree():
+    env = parking_v0.parallel_env("crowd", action_mask=True, **BOUNDED)
+    _, infos = env.reset(seed=3)
+    sim = BatchedParking("crowd", num_envs=1, action_mask=True, **BOUNDED)
+    _, binfos = sim.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        np.testing.assert_array_equal(np.stack([infos[a]["action_mask"] for a in env.agents]), binfos["action_mask"][0])
+        motions = [int(rng.choice(np.flatnonzero(infos[a]["action_mask"]))) for a in env.agents]
+        _, _, _, _, infos = env.step(dict(zip(env.agents, motions, strict=True)))
+        *_, binfos = sim.step(np.array([motions]))
+    aec = TerminateIllegalWrapper(parking_v0.raw_env("thesis", action_mask=True), illegal_reward=-1)
+    aec.reset(seed=0)
+    assert aec.infos[aec.agent_selection]["action_mask"].tolist() == [1, 1]
+    aec.step(1)  # legal: no termination
+    assert not any(aec.terminations.values())
+    with pytest.raises(ValueError, match="action_mask: expected true or false, got 'yes'"):
+        parking_v0.parallel_env("thesis", action_mask="yes")
