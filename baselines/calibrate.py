@@ -38,7 +38,7 @@ from swarm_env.evaluation.controller import Plan
 from swarm_env.evaluation.runner import run_episode
 from swarm_env.geometry import face_normals
 from swarm_env.scenario import Scenario, load_scenario
-from swarm_env.validation import check_int, check_number
+from swarm_env.validation import check_int, check_number, check_probability
 
 SCHEMA = "swarm-calibrate/1"
 EPSILONS = (0.01, 0.05, 0.1, 0.2, 0.3, 0.45)
@@ -74,9 +74,7 @@ class CalibrationSettings:
 
     def __post_init__(self) -> None:
         for eps in self.epsilon:
-            check_number("epsilon", eps, positive=True)
-            if not eps < 0.5:
-                raise ValueError(f"epsilon: expected probabilities in (0, 0.5), got {eps!r}")
+            check_probability("epsilon", eps, below=0.5)
         for name in ("samples", "states", "episodes", "horizon"):
             check_int(name, getattr(self, name), 1)
         check_int("seed", self.seed, 0)

@@ -92,8 +92,7 @@ class BatchedParking:
         Raises:
             ValueError: a bad ``num_envs`` or argument, naming it.
         """
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs: expected an integer >= 1, got {num_envs!r}")
+        check_int("num_envs", num_envs, 1)
         self.scenario, self.settings = resolve(scenario, "BatchedParking", overrides)
         self.num_envs = int(num_envs)
         self.n_robots = self.scenario.n_robots

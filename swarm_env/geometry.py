@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarm_env.validation import check_int
+
 
 def disc_clearances(
     points: np.ndarray, centers: np.ndarray, reach: np.ndarray | float, margin: np.ndarray | float
@@ -94,8 +96,7 @@ def min_clearances(
 
 def face_normals(n_faces: int) -> np.ndarray:
     """Unit normals ``h_j = [cos(2 pi j / n), sin(2 pi j / n)]`` of the ``n``-gon, ``(n, 2)``."""
-    if isinstance(n_faces, bool) or not isinstance(n_faces, (int, np.integer)) or n_faces < 3:
-        raise ValueError(f"faces: a polytope needs an integer number of faces >= 3, got {n_faces!r}")
+    check_int("faces", n_faces, 3)
     angles = 2.0 * np.pi * np.arange(n_faces) / n_faces
     return np.stack([np.cos(angles), np.sin(angles)], axis=-1)
 

@@ -54,6 +54,14 @@ def check_number(name: str, value: Any, *, positive: bool = False, nonnegative: 
     return float(value)
 
 
+def check_probability(name: str, value: Any, below: float = 1.0) -> float:
+    """A probability strictly between 0 and ``below``."""
+    value = check_number(name, value, positive=True)
+    if not value < below:
+        raise ValueError(f"{name}: expected a probability in (0, {below:g}), got {value!r}")
+    return value
+
+
 def check_bool(name: str, value: Any) -> bool:
     """``True`` or ``False`` (not 0/1)."""
     if not isinstance(value, bool):

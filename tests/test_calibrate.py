@@ -68,4 +68,4 @@ def test_command_writes_the_schema(tmp_path, capsys):
     assert sum(b["constraints"] for b in r["by_step"]) == r["constraints"]
     assert "| 0.2 | cantelli |" in capsys.readouterr().out
     assert main(["--epsilon", "0.6"]) == 2
-    assert "epsilon: expected probabilities in (0, 0.5), got 0.6" in capsys.readouterr().err
+    assert "epsilon: expected a probability in (0, 0.5), got 0.6" in capsys.readouterr().err

@@ -145,7 +145,7 @@ def test_sweep_command_line_errors_are_one_line(capsys, tmp_path):
     assert swarm_eval(["--controller", "greedy", "--resume"]) == 2
     assert "resume: needs --results" in capsys.readouterr().err
     assert swarm_eval(["--controller", "greedy", "--workers", "0", "--max-steps", "2", "--no-progress"]) == 2
-    assert "workers: expected an integer >= 1, got 0" in capsys.readouterr().err
+    assert "workers: must be > 0, got 0" in capsys.readouterr().err
     assert swarm_eval(["--controller", "greedy", "--results", str(tmp_path), "--max-steps", "2"]) == 2
     assert "is a directory" in capsys.readouterr().err
 

@@ -12,6 +12,8 @@ from collections.abc import Sequence
 import numpy as np
 from scipy import stats
 
+from swarm_env.validation import check_int
+
 #: Two-sided 95 % normal quantile, SPEC section 9.
 Z95 = 1.959964
 #: Fixed seed of the bootstrap, so a report is reproducible from its episode lines.
@@ -25,8 +27,8 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> list[float] | Non
     Raises:
         ValueError: counts that are not integers with ``0 <= successes <= n``.
     """
-    if isinstance(successes, bool) or isinstance(n, bool) or not isinstance(successes, int) or not isinstance(n, int):
-        raise ValueError(f"wilson_interval: expected integer counts, got successes={successes!r}, n={n!r}")
+    check_int("successes", successes)
+    check_int("n", n)
     if not 0 <= successes <= n:
         raise ValueError(f"wilson_interval: expected 0 <= successes <= n, got successes={successes}, n={n}")
     if n == 0:

@@ -25,6 +25,7 @@ from swarm_env.evaluation.controller import Controller
 from swarm_env.evaluation.registry import make_controller, wrap
 from swarm_env.evaluation.runner import run_episode
 from swarm_env.scenario import Scenario, load_scenario
+from swarm_env.validation import check_int
 
 LINE_SCHEMA = "swarm-eval-episode/1"
 
@@ -225,8 +226,7 @@ def run_sweep(
             tasks, a bad worker count or backend, or a worker that could not build its task.
     """
     workers = default_workers() if workers is None else workers
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers: expected an integer >= 1, got {workers!r}")
+    check_int("workers", workers, 1)
     if backend not in ("process", "ray"):
         raise ValueError(f"backend: expected 'process' or 'ray', got {backend!r}")
     done = {line["key"]: line for line in (read_lines(results) if results is not None else [])}
