@@ -79,6 +79,8 @@ from swarm_env.validation import check_bool, check_choice, check_int, check_numb
 MAX_SEQUENCES = 1 << 16
 #: Stage costs the robust MPC can run with (:class:`RobustSettings`).
 ROBUST_COSTS = ("worst_case", "nominal")
+#: Solvers of the coupled groups (:attr:`SwitchingSettings.solver`).
+SOLVERS = ("enumeration", "milp")
 #: Slack of the pruning bounds (m), far above rounding and far below any geometry.
 _PRUNE_TOL = 1e-9
 
@@ -103,6 +105,9 @@ class SwitchingSettings:
     """Obstacle inflation of the geodesic guide (m); ``None``: ``R_rob`` plus the polytope corners."""
     time_limit: float = 0.05
     """Budget of the branch-and-bound per step (s); when hit, the best plan found is returned."""
+    solver: str = "enumeration"
+    """Coupled-group solver: "enumeration" (exact branch-and-bound) or "milp" (the same program in cvxpy + HiGHS,
+    where a user adds constraints: baselines.milp). The tube takes "clarabel" or "osqp" here."""
 
     def __post_init__(self) -> None:
         check_int("horizon", self.horizon, 1)
@@ -116,6 +121,7 @@ class SwitchingSettings:
         if self.guide_inflation is not None:
             check_number("guide_inflation", self.guide_inflation)
         check_number("time_limit", self.time_limit, positive=True)
+        check_choice("solver", self.solver, SOLVERS)
 
 
 @dataclass(frozen=True)
@@ -234,6 +240,11 @@ class SwitchingMPC(Controller):
         self._pair_max = self.margin.pair(u_max, u_max)  # (N_p,) largest pair margin per step
         self._obstacle_rho = sc.obstacle_radii + robot.radius
         self._pair_rho = 2.0 * robot.radius
+        self.group_solver: type = _GroupSearch
+        if settings.solver == "milp":
+            from baselines.milp import MILPGroupSearch  # cvxpy loads only when the MILP is asked for
+
+            self.group_solver = MILPGroupSearch
         self.guide = None
         if settings.terminal_cost:
             inflation = settings.guide_inflation
@@ -329,14 +340,28 @@ class SwitchingMPC(Controller):
             i, j = i[keep], j[keep]
         return list(zip(i.tolist(), j.tolist(), strict=True))
 
+    def pair_offset(self, a: np.ndarray | int, b: np.ndarray | int) -> np.ndarray | float:
+        """State-dependent part of the pair constraint's right-hand side for robots ``a, b`` (m).
+
+        0 for the MPCs; the barrier certificate (:mod:`baselines.cbf`) asks for
+        ``(1 - gamma) h(x)`` of each pair here. Broadcasts like ``a`` and ``b``.
+        """
+        return 0.0
+
     def pair_feasible(
-        self, positions_a: np.ndarray, uncertainty_a: np.ndarray, positions_b: np.ndarray, uncertainty_b: np.ndarray
+        self,
+        positions_a: np.ndarray,
+        uncertainty_a: np.ndarray,
+        positions_b: np.ndarray,
+        uncertainty_b: np.ndarray,
+        offset: np.ndarray | float = 0.0,
     ) -> np.ndarray:
         """Pair constraint over the horizon, broadcasting sequences of robot ``a`` against ``b``.
 
         Args:
             positions_a, positions_b: ``(..., N_p, 2)`` predicted positions.
             uncertainty_a, uncertainty_b: ``(..., N_p)`` their uncertainties.
+            offset: added to the margin (:meth:`pair_offset`), broadcasting against ``(..., N_p)``.
 
         Returns:
             ``(...)`` booleans: at every step each robot is outside the other's ``n``-gon.
@@ -344,7 +369,7 @@ class SwitchingMPC(Controller):
         margins = polytope_margin(positions_a, positions_b, self._pair_rho, self._normals)
         if not self._symmetric:
             margins = np.minimum(margins, polytope_margin(positions_b, positions_a, self._pair_rho, self._normals))
-        return (margins >= self.margin.pair(uncertainty_a, uncertainty_b)).all(axis=-1)
+        return (margins >= self.margin.pair(uncertainty_a, uncertainty_b) + offset).all(axis=-1)
 
     # -- the integer program --------------------------------------------------------------
 
@@ -404,8 +429,13 @@ class SwitchingMPC(Controller):
         status, nodes, sizes, rounds = "optimal", 0, [], 0
         while True:
             ca, cb = choice[pairs[:, 0]], choice[pairs[:, 1]]
+            offset = np.reshape(self.pair_offset(pairs[:, 0], pairs[:, 1]), (-1, 1))
             ok = self.pair_feasible(
-                positions[pairs[:, 0], ca], self.uncertainty[ca], positions[pairs[:, 1], cb], self.uncertainty[cb]
+                positions[pairs[:, 0], ca],
+                self.uncertainty[ca],
+                positions[pairs[:, 1], cb],
+                self.uncertainty[cb],
+                offset if len(pairs) else 0.0,
             )
             if ok.all():
                 return status, {"groups": sizes, "nodes": nodes, "rounds": rounds}
@@ -417,7 +447,7 @@ class SwitchingMPC(Controller):
                     continue
                 members = set(group)
                 edges = [(i, j) for i, j in pairs[active].tolist() if i in members]
-                search = _GroupSearch(self, group, edges, positions, costs, feasible)
+                search = self.group_solver(self, group, edges, positions, costs, feasible)
                 picked, timed_out = search.run(deadline)
                 nodes += search.nodes
                 sizes.append(len(group))
@@ -506,7 +536,11 @@ class _GroupSearch:
         engine = self.engine
         offset = self.sorted_pos[q] - self.sorted_pos[r][pos]  # (S_q, N_p, 2)
         distance = np.sqrt((offset**2).sum(axis=-1))  # (S_q, N_p)
-        need = engine.margin.pair(self.sorted_unc[q], self.sorted_unc[r][pos]) + engine._pair_rho
+        need = (
+            engine.margin.pair(self.sorted_unc[q], self.sorted_unc[r][pos])
+            + engine._pair_rho
+            + engine.pair_offset(q, r)
+        )
         ok = distance * engine._cos_half >= need + _PRUNE_TOL
         band = ~ok & (distance >= need - _PRUNE_TOL)
         if band.any():

@@ -1,0 +1,249 @@
+"""The switching integer program as a MILP in cvxpy + HiGHS: ``--solver milp`` (SPEC section 12).
+
+The same program the engine of :mod:`baselines.switching` solves by branch-and-bound, over
+one coupled group of robots at a time (the engine's lazy constraint generation calls it in
+place of :class:`baselines.switching._GroupSearch`):
+
+- **one-hot selection** ``x_r in {0, 1}^{S_r}``, ``sum x_r = 1``, over robot ``r``'s
+  obstacle-feasible enumerated sequences (obstacle constraints and the stage costs are
+  properties of a sequence, so they enter as the candidate list and the objective
+  ``sum_r c_r . x_r``, exactly);
+- **big-M face binaries** ``z_{ab,k,f}`` for each coupled pair ``(a, b)`` and prediction step
+  ``k``: ``sum_f z >= 1`` and ``h_f . (p_a(k) - p_b(k)) >= rho + m_ab(k) - M (1 - z)``, with
+  ``h_f . p_r(k)`` linear in ``x_r`` (a table lookup) and ``M`` the tightest big-M of each
+  row (from the extreme projections of the two candidate lists). An odd ``n`` adds the
+  other direction, as the engine's pair convention does.
+- the margin ``m_ab(k)``: additive margins (nominal, robust: ``R_t^a + R_t^b``) are linear in
+  ``x``; the chance margin ``f(eps) sqrt(Sigma_a + Sigma_b)`` is not, so its rows are split by
+  the uncertainty levels of the two robots (``Sigma(k)`` takes few values per step), each
+  row switched off by big-M unless both robots sit at those levels.
+
+**The extension point.** A constraint the enumeration cannot express (a shared resource, a
+coupling over robots' motions, a bound on the number of moving robots, ...) goes in
+:meth:`MILPGroupSearch.extra_constraints`: subclass, return cvxpy constraints on the selection
+variables (``x[r] @ table`` is any per-sequence quantity of robot ``r``), and set the
+controller's ``group_solver`` to the subclass. Note that the engine only builds a group's MILP
+for robots whose pair constraints the unconstrained choice violated; a constraint coupling
+robots the engine does not group needs the whole team in one group (``prune=False`` and one
+:func:`solve_joint` call).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+import sys
+import time
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import cvxpy as cp
+import numpy as np
+
+if TYPE_CHECKING:
+    from baselines.switching import SwitchingMPC
+
+#: Tightening of the pair rows (m), above HiGHS' feasibility tolerance: a MILP solution
+#: always passes the engine's own pair check.
+ROW_TOLERANCE = 1e-6
+#: HiGHS options: the exact optimum (no relative gap), no banner.
+HIGHS_OPTIONS: dict[str, Any] = {
+    "output_flag": False,
+    "mip_rel_gap": 0.0,
+    "mip_abs_gap": 1e-10,
+    "mip_feasibility_tolerance": 1e-9,
+}
+
+
+@functools.cache
+def silence_banner() -> None:
+    """Create the process's first HiGHS solver with stdout closed: HiGHS prints its banner then, once.
+
+    ``verbose=False`` and ``output_flag`` silence the solves but not that banner (highspy 1.16).
+    """
+    import highspy
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            highspy.Highs()
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def _is_additive(engine: SwitchingMPC) -> bool:
+    """Whether the pair margin splits as ``m(u_a, u_b) = m(u_a, 0) + m(0, u_b)`` on the engine's table."""
+    u = engine.uncertainty
+    zero = np.zeros_like(u)
+    return bool(
+        np.allclose(engine.margin.pair(u, u[::-1]), engine.margin.pair(u, zero) + engine.margin.pair(zero, u[::-1]))
+    )
+
+
+class MILPGroupSearch:
+    """One coupled group's joint optimum as a MILP (the engine's group-solver interface).
+
+    Args:
+        engine: the controller (pair geometry, margins and uncertainty table).
+        group: the robots of the group.
+        edges: their coupled pairs ``(i, j)``.
+        positions, costs, feasible: the engine's ``(N, S, N_p, 2)``, ``(N, S)``, ``(N, S)`` tables.
+
+    Attributes:
+        nodes: HiGHS' branch-and-bound node count (0 when presolve solves it).
+        problem: the last :class:`cvxpy.Problem` built.
+    """
+
+    def __init__(
+        self,
+        engine: SwitchingMPC,
+        group: Sequence[int],
+        edges: Sequence[tuple[int, int]],
+        positions: np.ndarray,
+        costs: np.ndarray,
+        feasible: np.ndarray,
+    ) -> None:
+        self.engine, self.group, self.edges = engine, list(group), list(edges)
+        self.positions = positions
+        self.cand = {r: np.flatnonzero(feasible[r]) for r in group}
+        self.cost = {r: costs[r, self.cand[r]] for r in group}
+        self.proj = {r: positions[r, self.cand[r]] @ engine._normals.T for r in group}  # (S_r, N_p, n)
+        self.unc = {r: engine.uncertainty[self.cand[r]] for r in group}  # (S_r, N_p)
+        self.additive = _is_additive(engine)
+        self.nodes = 0
+        self.problem: cp.Problem | None = None
+
+    def extra_constraints(self, x: dict[int, cp.Variable]) -> list[cp.Constraint]:
+        """Constraints a user adds to the program (none here): override in a subclass.
+
+        Args:
+            x: robot -> its one-hot selection over ``self.cand[robot]`` (sequence indices of
+                ``engine.sequences``).
+        """
+        return []
+
+    def build(self) -> tuple[cp.Problem, dict[int, cp.Variable]]:
+        """The group's MILP and its selection variables."""
+        x = {r: cp.Variable(len(self.cand[r]), boolean=True, name=f"x{r}") for r in self.group}
+        constraints = [cp.sum(x[r]) == 1 for r in self.group]
+        for a, b in self.edges:
+            constraints += self._pair_rows(a, b, x)
+            if not self.engine._symmetric:
+                constraints += self._pair_rows(b, a, x)
+        constraints += self.extra_constraints(x)
+        objective = cp.Minimize(cp.sum([self.cost[r] @ x[r] for r in self.group]))
+        return cp.Problem(objective, constraints), x
+
+    def _pair_rows(self, a: int, b: int, x: dict[int, cp.Variable]) -> list[cp.Constraint]:
+        """``p_a(k)`` outside the ``n``-gon around ``p_b(k)`` at every step: big-M face binaries."""
+        engine = self.engine
+        n_p, n = self.proj[a].shape[1:]
+        base = engine._pair_rho + float(engine.pair_offset(a, b)) + ROW_TOLERANCE
+        pa = self.proj[a].reshape(len(self.cand[a]), -1).T  # (N_p n, S_a)
+        pb = self.proj[b].reshape(len(self.cand[b]), -1).T
+        z = cp.Variable(n_p * n, boolean=True)
+        rows = [cp.sum(cp.reshape(z, (n_p, n), order="C"), axis=1) >= 1]
+        spread = pa.min(axis=1) - pb.max(axis=1)  # smallest left-hand side of each row
+        if self.additive:
+            zero_a, zero_b = np.zeros_like(self.unc[a]), np.zeros_like(self.unc[b])
+            ga = np.repeat(engine.margin.pair(self.unc[a], zero_a).T, n, axis=0)  # (N_p n, S_a)
+            gb = np.repeat(engine.margin.pair(zero_b, self.unc[b]).T, n, axis=0)
+            big = np.maximum(base + ga.max(axis=1) + gb.max(axis=1) - spread, 0.0) + 1.0
+            rows.append((pa - ga) @ x[a] - (pb + gb) @ x[b] >= base - cp.multiply(big, 1 - z))
+            return rows
+        for k in range(n_p):
+            rows += self._level_rows(a, b, k, x, z[k * n : (k + 1) * n], base, spread[k * n : (k + 1) * n])
+        return rows
+
+    def _level_rows(
+        self, a: int, b: int, k: int, x: dict[int, cp.Variable], z: Any, base: float, spread: np.ndarray
+    ) -> list[cp.Constraint]:
+        """Step ``k`` of a non-additive margin: one row block per pair of uncertainty levels."""
+        margin = self.engine.margin
+        levels_a, at_a = np.unique(self.unc[a][:, k], return_inverse=True)
+        levels_b, at_b = np.unique(self.unc[b][:, k], return_inverse=True)
+        lhs = self.proj[a][:, k, :].T @ x[a] - self.proj[b][:, k, :].T @ x[b]  # (n,)
+        top = float(margin.pair(levels_a.max(), levels_b.max()))
+        big = np.maximum(base + top - spread, 0.0) + 1.0
+        rows = []
+        for la, ua in enumerate(levels_a):
+            ya = cp.sum(x[a][np.flatnonzero(at_a == la)])
+            for lb, ub in enumerate(levels_b):
+                yb = cp.sum(x[b][np.flatnonzero(at_b == lb)])
+                need = base + float(margin.pair(ua, ub))
+                rows.append(lhs >= need - cp.multiply(big, 1 - z) - big * (2 - ya - yb))
+        return rows
+
+    def run(self, deadline: float) -> tuple[np.ndarray | None, bool]:
+        """Solve within ``deadline`` (``time.perf_counter`` seconds).
+
+        Returns:
+            ``(sequence index per member of the group or None, whether the budget ran out)``.
+
+        Raises:
+            RuntimeError: HiGHS returned a selection that fails the engine's own pair check
+                (a tolerance problem, never silently applied; the controller spins).
+        """
+        silence_banner()
+        problem, x = self.build()
+        self.problem = problem
+        options = dict(HIGHS_OPTIONS)
+        if math.isfinite(deadline):
+            options["time_limit"] = max(deadline - time.perf_counter(), 1e-3)
+        problem.solve(solver=cp.HIGHS, verbose=False, **options)
+        stats = problem.solver_stats
+        self.nodes = int(getattr(stats, "num_iters", 0) or 0) if stats is not None else 0
+        timed_out = problem.status not in (cp.OPTIMAL,)
+        if problem.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE) or x[self.group[0]].value is None:
+            return None, timed_out and problem.status not in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE)
+        picked = np.array([self.cand[r][int(np.argmax(x[r].value))] for r in self.group], dtype=np.int64)
+        self._verify(dict(zip(self.group, picked.tolist(), strict=True)))
+        return picked, timed_out
+
+    def _verify(self, choice: dict[int, int]) -> None:
+        engine = self.engine
+        for a, b in self.edges:
+            sa, sb = choice[a], choice[b]
+            ok = engine.pair_feasible(
+                self.positions[a, sa],
+                engine.uncertainty[sa],
+                self.positions[b, sb],
+                engine.uncertainty[sb],
+                engine.pair_offset(a, b),
+            )
+            if not ok:
+                raise RuntimeError(f"milp: robots {a}, {b}: the HiGHS selection fails the engine's pair check")
+
+
+def solve_joint(engine: SwitchingMPC, poses: np.ndarray) -> float:
+    """The whole joint program at ``poses`` as MILPs, every coupled pair at once (no lazy rounds).
+
+    The peer of the engine's lazy constraint generation (``benchmarks/mpc_solve_time.py``):
+    one MILP per connected component of the coupled pairs, lone robots by one ``argmin``.
+
+    Returns:
+        The objective (``inf`` when a group has no joint feasible plan).
+    """
+    from baselines.switching import _components
+
+    positions = engine.predict(poses)
+    costs = engine.sequence_costs(positions)
+    feasible = engine.obstacle_feasible(poses, positions)
+    if not feasible.any(axis=1).all():
+        return math.inf
+    pairs = np.array(engine.coupled_pairs(positions, feasible), dtype=np.int64).reshape(-1, 2)
+    choice = np.argmin(np.where(feasible, costs, np.inf), axis=1)
+    for group in _components(len(poses), pairs):
+        if len(group) == 1:
+            continue
+        members = set(group)
+        edges = [(i, j) for i, j in pairs.tolist() if i in members]
+        picked, _ = MILPGroupSearch(engine, group, edges, positions, costs, feasible).run(math.inf)
+        if picked is None:
+            return math.inf
+        choice[group] = picked
+    return float(costs[np.arange(len(poses)), choice].sum())
