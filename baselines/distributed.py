@@ -1,0 +1,251 @@
+"""Distributed switching MPC after Farina, Perizzato, Scattolini 2015 (the seed's ref. [3]), SPEC section 12."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines.switching import NominalMPC, RobustMPC, StochasticMPC, StochasticSettings, SwitchingMPC
+from swarm_env.dynamics import step
+from swarm_env.evaluation.controller import SAFE_MOTION, Controller, Plan, build_settings
+from swarm_env.scenario import Scenario
+from swarm_env.validation import check_choice, check_int, check_number
+
+#: The per-robot problem's strategy (the switching MPC whose cost and constraints each robot uses).
+STRATEGIES = {"nominal": NominalMPC, "robust": RobustMPC, "stochastic": StochasticMPC}
+ROUNDS = ("sequential", "jacobi")
+
+
+@dataclass(frozen=True)
+class DistributedSettings(StochasticSettings):
+    """Distributed switching MPC settings: the switching settings of the chosen strategy, and the protocol."""
+
+    strategy: str = "nominal"
+    """Each robot's problem: "nominal" (9)-(10), "robust" (11)-(14) or "stochastic" (15)-(19)."""
+    rounds: str = "sequential"
+    """"sequential": robots solve in priority order, each seeing the plans solved before it this step;
+    "jacobi": all solve at once against last step's plans, then conflicting robots re-solve in priority order."""
+    communication_radius: float | None = None
+    """Robots farther apart ignore each other (m); None: the smallest radius that keeps every pair that can meet
+    within the horizon in contact (the guarantee holds only then)."""
+    disturbance_bound: float | None = None
+    """D_M of the robust strategy: None from the scenario's disturbance, a number for the fastest motion."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_choice("strategy", self.strategy, tuple(STRATEGIES))
+        check_choice("rounds", self.rounds, ROUNDS)
+        if self.communication_radius is not None:
+            check_number("communication_radius", self.communication_radius, positive=True)
+        if self.disturbance_bound is not None:
+            check_number("disturbance_bound", self.disturbance_bound)
+        if self.solver != "enumeration":
+            raise ValueError(f"solver: each robot's problem is one argmin; expected 'enumeration', got {self.solver!r}")
+        check_int("horizon", self.horizon, 2)
+
+
+class DistributedMPC(Controller):
+    """Distributed switching MPC: one small problem per robot, neighbours' plans as constraints.
+
+    **Per robot.** Robot ``i`` enumerates its own ``M^N_p`` switching sequences (the engine's
+    table, rotated and shifted, one broadcast for the whole team), with the chosen strategy's
+    stage cost and obstacle constraints, and keeps those whose predicted positions satisfy the
+    pair constraint (10) (tightened as the strategy says) against the predicted plan of every
+    neighbour within ``communication_radius``; it takes the cheapest. A neighbour's plan is its
+    latest communicated sequence: the one it solved earlier this step (sequential rounds) or
+    last step's, **shifted one step with a spinning tail** and rolled out from its current
+    pose. The work of robot ``i`` depends on its neighbours and obstacles nearby, not on ``N``.
+
+    **Rounds.** ``sequential``: robots solve one after the other in priority order, each seeing
+    the new plans of those before it. ``jacobi``: every robot solves against last step's shifted
+    plans at once (parallel in principle), then every robot whose new plan conflicts with a
+    neighbour's new plan re-solves against the current plans, in priority order; each re-solve
+    removes that robot's conflicts without creating others, so the repair ends.
+
+    **Deadlocks.** Avoided: the shifted plan with its spinning tail is a feasible plan for the
+    robot (recursive feasibility, below), so robots keep moving plans instead of freezing.
+    Broken: the priority order ages: robots that have not come closer to their goal for the
+    longest solve first, so a robot kept waiting gets the space, and those that blocked it
+    plan around it. Optional: the geodesic terminal cost (``terminal_cost``) of the engine
+    removes the local minima at obstacles. Livelocks (robots yielding in turn) are not
+    excluded: the evaluator's time-outs count them.
+
+    **Guarantees.** (i) *No collision, ever*, under no or bounded multiplicative disturbance
+    with the robust strategy, when the robots start outside each other's polytopes and the
+    communication radius is the default: after the rounds, a last check spins every robot whose
+    next position breaks an obstacle or pair constraint against the others' next positions, to a
+    fixpoint; spinning robots are never displaced and every moving robot keeps every (tightened)
+    constraint at the next step. (ii) *Recursive feasibility* of each robot's problem in
+    sequential rounds without disturbance: shifted plans are jointly feasible, so each robot's
+    shifted plan is a candidate. (iii) No optimality: the joint plan is a Nash-like point of the
+    priority order, not the centralised optimum; no guarantee of reaching the goals.
+
+    Args:
+        scenario: a :class:`Scenario`, a built-in name or a path.
+        settings: :class:`DistributedSettings` overrides.
+    """
+
+    name = "distributed"
+    settings_class = DistributedSettings
+
+    def __init__(self, scenario: Scenario | str | Path, **settings: Any) -> None:
+        super().__init__(scenario)
+        self.settings = build_settings(self.settings_class, self.name, self.scenario, settings)
+        self.engine = self._engine(self.settings)
+        engine = self.engine
+        # Two robots can meet within the horizon only when their reachable discs, grown by the
+        # n-gon's circumradius and the largest pair margin, overlap; one more step of motion on
+        # each side keeps every such pair in contact one step before it can meet.
+        step_reach = float(np.linalg.norm(engine._offsets[:, 0], axis=-1).max())
+        contact = 2 * (engine._reach + step_reach) + engine._pair_rho / engine._cos_half + float(engine._pair_max.max())
+        radius = self.settings.communication_radius
+        self.communication_radius = contact if radius is None else radius
+        self.reset()
+
+    def _engine(self, settings: DistributedSettings) -> SwitchingMPC:
+        """The switching controller of the chosen strategy, as the per-robot table builder."""
+        shared = {
+            k: getattr(settings, k)
+            for k in ("horizon", "faces", "blocking", "prune", "terminal_cost", "terminal_weight", "guide_inflation")
+        }
+        if settings.strategy == "robust":
+            shared["disturbance_bound"] = settings.disturbance_bound
+        elif settings.strategy == "stochastic":
+            shared.update(
+                epsilon=settings.epsilon,
+                quantile=settings.quantile,
+                initial_variance=settings.initial_variance,
+                variance=settings.variance,
+            )
+        return STRATEGIES[settings.strategy](self.scenario, **shared)
+
+    def reset(self) -> None:
+        super().reset()
+        n, horizon = self.scenario.n_robots, self.settings.horizon
+        self._plans = np.full((n, horizon), SAFE_MOTION, dtype=np.int64)  # latest communicated sequences
+        self._best_distance = np.full(n, np.inf)
+        self._waiting = np.zeros(n, dtype=np.int64)
+
+    def _priority(self, poses: np.ndarray) -> np.ndarray:
+        """Robots in solving order: longest without progress first (deadlock breaking), then by index."""
+        distance = np.linalg.norm(poses[:, :2] - self.scenario.goals, axis=-1)
+        progressed = distance < self._best_distance - 1e-4
+        self._waiting = np.where(progressed, 0, self._waiting + 1)
+        self._best_distance = np.minimum(self._best_distance, distance)
+        return np.lexsort((np.arange(len(poses)), -self._waiting))
+
+    def _roll_out(self, poses: np.ndarray, sequences: np.ndarray) -> np.ndarray:
+        """Positions ``(N, N_p, 2)`` of sequences ``(N, N_p)`` from ``poses``, eq. (8)."""
+        robot, out = self.scenario.robot, np.empty((*sequences.shape, 2))
+        current = poses
+        for k in range(sequences.shape[1]):
+            current = step(current, robot.v[sequences[:, k]], robot.omega[sequences[:, k]], self.scenario.dt)
+            out[:, k] = current[:, :2]
+        return out
+
+    def plan(self, poses: np.ndarray) -> Plan:
+        """One step of the protocol; ``info`` holds the rounds' re-solves and the robots spun by the last check."""
+        poses = np.asarray(poses, dtype=np.float64)
+        engine = self.engine
+        positions = engine.predict(poses)  # (N, S, N_p, 2)
+        costs = engine.sequence_costs(positions)  # (N, S)
+        feasible = engine.obstacle_feasible(poses, positions)  # (N, S)
+        shifted = np.concatenate([self._plans[:, 1:], np.full((len(poses), 1), SAFE_MOTION)], axis=1)
+        plans = shifted.copy()
+        plan_positions = self._roll_out(poses, plans)
+        gap = np.linalg.norm(poses[:, None, :2] - poses[None, :, :2], axis=-1)
+        near = (gap <= self.communication_radius) & ~np.eye(len(poses), dtype=bool)
+        neighbours = [np.flatnonzero(row) for row in near]
+        order = self._priority(poses)
+        choice = np.zeros(len(poses), dtype=np.int64)
+
+        def solve(i: int) -> int:
+            return self._solve_one(i, neighbours[i], positions, costs, feasible, plans, plan_positions)
+
+        resolved = 0
+        if self.settings.rounds == "sequential":
+            for i in order.tolist():
+                choice[i] = solve(i)
+                plans[i], plan_positions[i] = engine.sequences[choice[i]], positions[i, choice[i]]
+        else:
+            for i in order.tolist():
+                choice[i] = solve(i)  # every robot sees last step's shifted plans only
+            plans, plan_positions = engine.sequences[choice], positions[np.arange(len(poses)), choice]
+            for i in order.tolist():
+                if not self._consistent(i, neighbours[i], plans, plan_positions):
+                    choice[i] = solve(i)
+                    plans[i], plan_positions[i] = engine.sequences[choice[i]], positions[i, choice[i]]
+                    resolved += 1
+        spun = self._spin_unsafe(poses, plans, plan_positions, feasible, choice, neighbours)
+        self._plans = plans
+        cost = float(costs[np.arange(len(poses)), choice].sum())
+        return Plan(plans.copy(), cost, "feasible", info={"resolved": resolved, "spun": spun, "order": order})
+
+    def _solve_one(
+        self,
+        i: int,
+        neighbours: np.ndarray,
+        positions: np.ndarray,
+        costs: np.ndarray,
+        feasible: np.ndarray,
+        plans: np.ndarray,
+        plan_positions: np.ndarray,
+    ) -> int:
+        """Robot ``i``'s cheapest sequence that keeps its constraints against the neighbours' plans; spin if none."""
+        engine = self.engine
+        ok = feasible[i].copy()
+        if len(neighbours):
+            unc = engine.propagation.propagate(plans[neighbours])  # (J, N_p)
+            pair_ok = engine.pair_feasible(
+                positions[i][:, None], engine.uncertainty[:, None], plan_positions[neighbours][None], unc[None]
+            )  # (S, J)
+            ok &= pair_ok.all(axis=1)
+        if not ok.any():
+            return 0  # row 0 spins throughout
+        return int(np.argmin(np.where(ok, costs[i], np.inf)))
+
+    def _consistent(self, i: int, neighbours: np.ndarray, plans: np.ndarray, plan_positions: np.ndarray) -> bool:
+        engine = self.engine
+        if not len(neighbours):
+            return True
+        unc = engine.propagation.propagate(plans[np.r_[i, neighbours]])
+        ok = engine.pair_feasible(plan_positions[i][None], unc[:1], plan_positions[neighbours], unc[1:])
+        return bool(ok.all())
+
+    def _spin_unsafe(
+        self,
+        poses: np.ndarray,
+        plans: np.ndarray,
+        plan_positions: np.ndarray,
+        feasible: np.ndarray,
+        choice: np.ndarray,
+        neighbours: list[np.ndarray],
+    ) -> list[int]:
+        """Spin every robot whose next step breaks a constraint, until none does (the safety net)."""
+        engine = self.engine
+        spun: list[int] = []
+        changed = True
+        while changed:
+            changed = False
+            unc = engine.propagation.propagate(plans[:, :1])  # (N, 1) at the next step
+            for i in range(len(poses)):
+                if plans[i, 0] == SAFE_MOTION:
+                    continue  # not displaced at the next step: the moving robots check against it
+                nb = neighbours[i]
+                ok = feasible[i, choice[i]]
+                if ok and len(nb):
+                    ok = bool(
+                        engine.pair_feasible(
+                            plan_positions[i][None, :1], unc[i][None], plan_positions[nb, :1], unc[nb]
+                        ).all()
+                    )
+                if not ok:
+                    plans[i] = SAFE_MOTION
+                    plan_positions[i] = poses[i, :2]
+                    choice[i] = 0
+                    spun.append(i)
+                    changed = True
+        return spun
