@@ -20,8 +20,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from swarm_env.dynamics import disturbed_step, draw_noise, wrap_angle
-from swarm_env.dynamics import step as nominal_step
+from swarm_env.dynamics import Increments, advance, disturbed_advance, draw_noise, motion_increments, wrap_angle
 from swarm_env.scenario import Scenario
 from swarm_env.task import Measurements, Task, observation_space, resolve
 from swarm_env.validation import check_int
@@ -98,7 +97,7 @@ class BatchedParking:
         self.n_robots = self.scenario.n_robots
         self.autoreset = bool(autoreset)
         robot = self.scenario.robot
-        self._v, self._omega = robot.v, robot.omega
+        self._increments = motion_increments(robot.v, robot.omega, self.scenario.dt)  # (M,) each
         self._dt = np.array(self.scenario.dt)  # 0-d: a Python float is converted at every call
         self._n_motions = robot.n_motions
         self._max_steps = np.array(self.scenario.max_steps)  # 0-d: compared at every step
@@ -226,24 +225,24 @@ class BatchedParking:
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
         """:meth:`step` for an int ``(B, N)`` array already validated, on running episodes."""
-        return self.step_speeds(self._v.take(actions), self._omega.take(actions))
+        return self.step_increments(self.increments(actions))
 
-    def speeds(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(v, omega)``, ``(B, N)`` each, of the motions ``actions`` (valid indices)."""
-        return self._v.take(actions), self._omega.take(actions)
+    def increments(self, actions: np.ndarray) -> Increments:
+        """The eq. (8) increments, ``(B, N)`` each, of the motions ``actions`` (valid indices)."""
+        return Increments(*(table.take(actions) for table in self._increments))
 
-    def step_speeds(
-        self, v: np.ndarray, omega: np.ndarray
+    def step_increments(
+        self, increments: Increments
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-        """:meth:`step_unchecked` given the speeds ``(B, N)`` of the applied motions (:meth:`speeds`).
+        """:meth:`step_unchecked` given the increments ``(B, N)`` of the applied motions (:meth:`increments`).
 
-        The single-episode env looks its joint motions' speeds up once and steps through here.
+        The single-episode env looks its joint motions' increments up once and steps through here.
         """
         task, poses = self.task, self.poses
         if self._noisy:
-            moved = disturbed_step(poses, v, omega, self._dt, self._disturbance, self._draw())
-        else:  # what disturbed_step does without a disturbance, minus a call and a check
-            moved = nominal_step(poses, v, omega, self._dt)
+            moved = disturbed_advance(poses, increments, self._dt, self._disturbance, self._draw())
+        else:  # what disturbed_advance does without a disturbance, minus a call and a check
+            moved = advance(poses, increments)
         # Wrapped headings keep sin and cos on numpy's fast path (several times slower for
         # the hundreds of radians a spinning robot accumulates) and the state readable.
         heading = moved[..., 2]

@@ -8,12 +8,26 @@ functions, so each equation of the seed exists exactly once in the code base.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 # Disturbance is re-exported: scenarios, tests and users have always imported it from here.
 from swarm_env.disturbances import DISTRIBUTIONS, Disturbance
 
-__all__ = ["DISTRIBUTIONS", "Disturbance", "disturbed_step", "draw_noise", "motion_table", "step", "wrap_angle"]
+__all__ = [
+    "DISTRIBUTIONS",
+    "Disturbance",
+    "Increments",
+    "advance",
+    "disturbed_advance",
+    "disturbed_step",
+    "draw_noise",
+    "motion_increments",
+    "motion_table",
+    "step",
+    "wrap_angle",
+]
 
 #: Below this |omega| (rad/s) the arc of eq. (8) is replaced by its straight-line limit.
 _OMEGA_EPS = 1e-12
@@ -36,6 +50,64 @@ def motion_table(wheels: np.ndarray, v_max: float, wheel_base: float) -> tuple[n
     return (v_r + v_l) / 2.0, (v_r - v_l) / wheel_base
 
 
+class Increments(NamedTuple):
+    """One step of a constant motion in the robot's own frame: eq. (8) with the heading factored out.
+
+    ``along`` and ``across`` are the displacement ahead of and to the left of the heading the
+    step starts from, ``turn = T omega`` the heading change. They depend on the motion only,
+    so a simulator computes them once per motion and a step is a rotation by the heading.
+    """
+
+    along: np.ndarray
+    across: np.ndarray
+    turn: np.ndarray
+
+
+def motion_increments(v: np.ndarray, omega: np.ndarray, dt: float) -> Increments:
+    """The increments of eq. (8) for motions ``(v, omega)`` (any broadcastable shapes).
+
+    ``along = v sin(T omega) / omega``, ``across = v (1 - cos(T omega)) / omega``, written
+    ``2 v sin^2(T omega / 2) / omega`` (no cancellation for small turns); straight-line limit
+    ``(v T, 0)`` for ``|omega| <= 1e-12``.
+    """
+    v = np.asarray(v, dtype=np.float64)
+    omega = np.asarray(omega, dtype=np.float64)
+    turn = dt * omega
+    turning = np.abs(omega) > _OMEGA_EPS_ARRAY
+    safe = np.where(turning, omega, 1.0)
+    half = np.sin(0.5 * turn)
+    along = np.where(turning, v * np.sin(turn) / safe, v * dt)
+    across = np.where(turning, 2.0 * v * half * half / safe, 0.0)
+    return Increments(along, across, turn)
+
+
+def advance(poses: np.ndarray, increments: Increments) -> np.ndarray:
+    """Exact discretisation of the unicycle under a constant motion, eq. (8), from its increments.
+
+    ``x+ = x + along cos(theta) - across sin(theta)``, ``y+ = y + along sin(theta) + across
+    cos(theta)``, ``theta+ = theta + T omega``: the trigonometric expansion of
+    ``v (sin(theta + T omega) - sin(theta)) / omega`` and ``v (cos(theta) - cos(theta + T omega)) / omega``.
+
+    Args:
+        poses: ``(..., 3)`` poses ``(x, y, theta)``.
+        increments: of the applied motions, broadcastable to ``poses.shape[:-1]``.
+
+    Returns:
+        ``(..., 3)`` poses one sampling time later (heading not wrapped).
+    """
+    along, across, turn = increments
+    theta = poses[..., 2]
+    cos, sin = np.cos(theta), np.sin(theta)
+    dx = along * cos - across * sin  # has the full broadcast shape of poses and increments
+    # Filling a preallocated array is several times cheaper than stack(broadcast_arrays(...))
+    # for the few-robot case.
+    out = np.empty(dx.shape + (3,))
+    out[..., 0] = poses[..., 0] + dx
+    out[..., 1] = poses[..., 1] + (along * sin + across * cos)
+    out[..., 2] = theta + turn
+    return out
+
+
 def step(poses: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
     """Exact discretisation of the unicycle under a constant motion, eq. (8).
 
@@ -48,28 +120,7 @@ def step(poses: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> np.n
     Returns:
         ``(..., 3)`` poses one sampling time later (heading not wrapped).
     """
-    x, y, theta = poses[..., 0], poses[..., 1], poses[..., 2]
-    v = np.asarray(v, dtype=np.float64)
-    omega = np.asarray(omega, dtype=np.float64)
-    theta_next = theta + dt * omega
-    turning = np.abs(omega) > _OMEGA_EPS_ARRAY
-    # The usual case; skipping the straight-line branch gives the same bits. (Counting is a
-    # fast path of numpy, several times cheaper than ``all()`` on a few robots.)
-    if np.count_nonzero(turning) == turning.size:
-        dx = v * (np.sin(theta_next) - np.sin(theta)) / omega
-        dy = v * (np.cos(theta) - np.cos(theta_next)) / omega
-    else:
-        safe_omega = np.where(turning, omega, 1.0)
-        dx = np.where(turning, v * (np.sin(theta_next) - np.sin(theta)) / safe_omega, v * dt * np.cos(theta))
-        dy = np.where(turning, v * (np.cos(theta) - np.cos(theta_next)) / safe_omega, v * dt * np.sin(theta))
-    # Filling a preallocated array is several times cheaper than stack(broadcast_arrays(...))
-    # for the few-robot case, and gives the same bits. dx already has the full broadcast
-    # shape of poses, v and omega.
-    out = np.empty(dx.shape + (3,))
-    out[..., 0] = x + dx
-    out[..., 1] = y + dy
-    out[..., 2] = theta_next
-    return out
+    return advance(poses, motion_increments(v, omega, dt))
 
 
 def draw_noise(rng: np.random.Generator, shape: tuple[int, ...], distribution: str) -> np.ndarray:
@@ -97,9 +148,6 @@ def disturbed_step(
 ) -> np.ndarray:
     """One simulated step under the disturbance models of SPEC section 2.
 
-    The kind's :class:`~swarm_env.disturbances.DisturbanceModel` displaces the positions;
-    the heading disturbance ``d3`` is common to every kind.
-
     Args:
         poses: ``(..., 3)`` current poses.
         v, omega: speeds of the applied motions, broadcastable to ``poses.shape[:-1]``.
@@ -110,12 +158,23 @@ def disturbed_step(
     Returns:
         ``(..., 3)`` next poses.
     """
-    nominal = step(poses, v, omega, dt)
+    return disturbed_advance(poses, motion_increments(v, omega, dt), dt, disturbance, noise)
+
+
+def disturbed_advance(
+    poses: np.ndarray, increments: Increments, dt: float, disturbance: Disturbance, noise: np.ndarray | None
+) -> np.ndarray:
+    """:func:`disturbed_step` from the motions' increments (a simulator computes them once per motion).
+
+    The kind's :class:`~swarm_env.disturbances.DisturbanceModel` displaces the positions;
+    the heading disturbance ``d3`` is common to every kind: ``theta+ = theta + (1 + d3) T omega``.
+    """
+    nominal = advance(poses, increments)
     model = disturbance.model
     if noise is None or not model.active(disturbance.magnitude, disturbance.heading):
         return nominal
     position = model.displace(poses, nominal, disturbance.magnitude * noise[..., :2], dt)
-    theta = poses[..., 2] + (1.0 + disturbance.heading * noise[..., 2]) * dt * np.asarray(omega)
+    theta = poses[..., 2] + (1.0 + disturbance.heading * noise[..., 2]) * increments.turn
     return np.concatenate([position, theta[..., None]], axis=-1)
 
 

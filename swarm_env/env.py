@@ -20,13 +20,14 @@ from pettingzoo.utils import wrappers
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
 from swarm_env.batched import BatchedParking
+from swarm_env.dynamics import Increments
 from swarm_env.scenario import Scenario
 from swarm_env.task import ObservationBounds, observation_space, observation_table, resolve, state_space, state_table
 
 RENDER_MODES = ("human", "rgb_array")
-#: Joint motions whose speeds are kept (a lookup costs less than building and indexing an
+#: Joint motions whose eq. (8) increments are kept (a lookup costs less than building and indexing an
 #: action array; M ** N joint motions exist, only the ones used are stored).
-SPEED_CACHE = 4096
+INCREMENT_CACHE = 4096
 _INTEGER_TYPES = (int, np.integer)
 
 
@@ -169,7 +170,7 @@ class ParkingEnv(ParallelEnv):
         self.action_spaces = dict.fromkeys(self.possible_agents, self._action_space)
         self._build_spaces()
         self._goals = resolved.goals.copy()
-        self._speeds: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
+        self._increments: dict[tuple[int, ...], Increments] = {}
         self._trail: list[np.ndarray] = []
         self._canvas: Any = None
         self._window: Any = None
@@ -270,14 +271,14 @@ class ParkingEnv(ParallelEnv):
                 motions = self._coerce(actions)
                 break
         key = tuple(motions)  # plain ints by now: bools and floats were refused above
-        speeds = self._speeds.get(key)
-        if speeds is None:
-            speeds = self._sim.speeds(np.array([motions], dtype=np.int64))
-            for array in speeds:
+        increments = self._increments.get(key)
+        if increments is None:
+            increments = self._sim.increments(np.array([motions], dtype=np.int64))
+            for array in increments:
                 array.setflags(write=False)
-            if len(self._speeds) < SPEED_CACHE:
-                self._speeds[key] = speeds
-        obs, rewards, terminated, truncated, info = self._sim.step_speeds(*speeds)
+            if len(self._increments) < INCREMENT_CACHE:
+                self._increments[key] = increments
+        obs, rewards, terminated, truncated, info = self._sim.step_increments(increments)
         poses = info["pose"][0]
         done_t, done_tr = bool(terminated[0]), bool(truncated[0])
         result = (

@@ -8,7 +8,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swarm_env import load_scenario
-from swarm_env.dynamics import Disturbance, disturbed_step, draw_noise, motion_table, step
+from swarm_env.dynamics import (
+    Disturbance,
+    Increments,
+    advance,
+    disturbed_step,
+    draw_noise,
+    motion_increments,
+    motion_table,
+    step,
+)
 
 THESIS = load_scenario("thesis")
 V, OMEGA, DT = THESIS.robot.v, THESIS.robot.omega, THESIS.dt
@@ -147,3 +156,34 @@ def test_controller_side_bounds_follow_spec_section_2():
 def test_disturbance_rejects_bad_values_naming_the_field(kwargs, field):
     with pytest.raises(ValueError, match=field):
         Disturbance(**kwargs)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    theta=st.floats(-20.0, 20.0),
+    v=st.floats(-0.3, 0.3),
+    omega=st.floats(-5.0, 5.0).filter(lambda w: abs(w) > 1e-2),  # the textbook form cancels for tiny turns
+)
+def test_the_increment_form_is_the_textbook_eq_8(theta, v, omega):
+    # eq. (8) as the seed writes it, in Python floats: x+ = x + v (sin(theta + T omega) - sin theta) / omega, ...
+    dt = 0.1
+    x_next = 0.3 + v * (math.sin(theta + dt * omega) - math.sin(theta)) / omega
+    y_next = -0.2 + v * (-math.cos(theta + dt * omega) + math.cos(theta)) / omega
+    got = step(np.array([0.3, -0.2, theta]), v, omega, dt)
+    assert got[0] == pytest.approx(x_next, abs=1e-12) and got[1] == pytest.approx(y_next, abs=1e-12)
+    assert got[2] == pytest.approx(theta + dt * omega, abs=1e-12)
+
+
+def test_increments_of_the_thesis_arc_by_hand():
+    robot = load_scenario("thesis").robot
+    along, across, turn = motion_increments(robot.v, robot.omega, 0.1)
+    # motion 1: v = -0.17, omega = -4 / 7: along = v sin(T omega) / omega, across = v (1 - cos(T omega)) / omega
+    w = (-1.0 + 0.7) * 0.2 / 0.105  # (v_r - v_l) / d_iw, eq. (1)
+    assert w == pytest.approx(robot.omega[1])
+    assert along[1] == pytest.approx(-0.17 * math.sin(0.1 * w) / w, rel=1e-12)
+    assert across[1] == pytest.approx(-0.17 * (1 - math.cos(0.1 * w)) / w, rel=1e-9)
+    assert math.hypot(along[1], across[1]) == pytest.approx(0.0170, abs=5e-5)  # the chord of SPEC 1
+    assert along[0] == 0.0 and across[0] == 0.0 and turn[0] == pytest.approx(-0.38095, abs=1e-5)
+    np.testing.assert_allclose(
+        advance(np.zeros(3), Increments(along[1], across[1], turn[1]))[:2], [along[1], across[1]]
+    )
