@@ -73,7 +73,7 @@ from swarm_env.dynamics import step
 from swarm_env.evaluation.controller import Controller, Plan, build_settings
 from swarm_env.geometry import face_normals, polytope_margin
 from swarm_env.scenario import Scenario
-from swarm_env.validation import check_bool, check_choice, check_int, check_number, check_per_motion
+from swarm_env.validation import check_bool, check_choice, check_int, check_number, check_per_motion, check_probability
 
 #: Largest number of switching sequences per robot the engine enumerates.
 MAX_SEQUENCES = 1 << 16
@@ -160,10 +160,8 @@ class StochasticSettings(SwitchingSettings):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if isinstance(self.epsilon, bool) or not isinstance(self.epsilon, (int, float)) or not 0 < self.epsilon < 0.5:
-            raise ValueError(f"epsilon: expected a probability in (0, 0.5), got {self.epsilon!r}")
-        if self.quantile not in QUANTILES:
-            raise ValueError(f"quantile: expected one of {QUANTILES}, got {self.quantile!r}")
+        check_probability("epsilon", self.epsilon, below=0.5)
+        check_choice("quantile", self.quantile, QUANTILES)
         check_number("initial_variance", self.initial_variance)
         object.__setattr__(self, "variance", check_per_motion("variance", self.variance))
 
