@@ -21,7 +21,8 @@ is the batch size), with the flat float32 global state for centralised critics (
     ).run()
 
 The config is ``{"scenario": NAME_OR_PATH}`` plus any keyword argument of
-:func:`swarm_env.parking_v0.parallel_env` (``max_steps``, disturbance fields, task settings).
+:func:`swarm_env.parking_v0.parallel_env` (``max_steps``, disturbance fields, task settings;
+``action_mask=True`` hands each robot's allowed motions to BenchMARL's policies).
 """
 
 from __future__ import annotations
@@ -91,6 +92,8 @@ class ParkingTaskClass(TaskClass):
         """The per-robot observation, unbatched."""
         spec = env.full_observation_spec_unbatched.clone()
         del spec["state"]
+        if "action_mask" in spec[GROUP].keys():
+            del spec[GROUP, "action_mask"]
         return spec
 
     def info_spec(self, env: EnvBase) -> Composite | None:
@@ -106,8 +109,11 @@ class ParkingTaskClass(TaskClass):
         return env.full_action_spec_unbatched
 
     def action_mask_spec(self, env: EnvBase) -> Composite | None:
-        """None: the simulator offers no action masks yet."""
-        return None
+        """The per-robot action mask, unbatched, when the config asks for ``action_mask=True``; else None."""
+        spec = env.full_observation_spec_unbatched
+        if "action_mask" not in spec[GROUP].keys():
+            return None
+        return Composite({GROUP: Composite(action_mask=spec[GROUP, "action_mask"].clone(), shape=spec[GROUP].shape)})
 
     @staticmethod
     def env_name() -> str:

@@ -16,8 +16,10 @@ Keys (one agent group, ``"robot"``, TorchRL's multi-agent convention):
 | ``"state"`` | ``(B, 6 N)`` | float32 | the global state of :meth:`swarm_env.env.ParkingEnv.state` |
 | ``"done"``, ``"terminated"``, ``"truncated"`` | ``(B, 1)`` | bool | the team's episode end |
 
-Action masks: the simulator offers none yet (SPEC section 10), so there is no
-``("robot", "action_mask")`` key.
+With ``action_mask=True`` (the env argument of SPEC section 10) the observation also holds
+``("robot", "action_mask")``, ``(B, N, M)`` bool: the motions allowed at the observed poses
+(:mod:`swarm_env.masks`). The masks are advisory, as in the ParallelEnv: the simulator steps
+any motion, and the action spec's own random sampling ignores them.
 """
 
 from __future__ import annotations
@@ -84,6 +86,8 @@ class BatchedParkingEnv(EnvBase):
         # Slots that ended at the last step: the simulator has already restarted them.
         self._restarted = np.zeros(sim.num_envs, dtype=bool)
         self._current_obs: np.ndarray | None = None
+        self._current_mask: np.ndarray | None = None
+        self._masked = sim.task.masker is not None
         self._build_specs()
         if seed is not None:
             self.set_seed(seed)
@@ -94,18 +98,21 @@ class BatchedParkingEnv(EnvBase):
         obs_space = sim.observation_space
         state = state_space(self.scenario)
         state_shape = batch + state.shape
+        n_motions = self.scenario.robot.n_motions
+        group = {
+            "observation": Bounded(
+                low=torch.from_numpy(obs_space.low.copy()),
+                high=torch.from_numpy(obs_space.high.copy()),
+                shape=obs_space.shape,
+                dtype=torch.float32,
+                device=self.device,
+            )
+        }
+        if self._masked:
+            group["action_mask"] = Categorical(2, shape=robots + (n_motions,), dtype=torch.bool, device=self.device)
         self.full_observation_spec = Composite(
             {
-                GROUP: Composite(
-                    observation=Bounded(
-                        low=torch.from_numpy(obs_space.low.copy()),
-                        high=torch.from_numpy(obs_space.high.copy()),
-                        shape=obs_space.shape,
-                        dtype=torch.float32,
-                        device=self.device,
-                    ),
-                    shape=robots,
-                ),
+                GROUP: Composite(group, shape=robots),
                 "state": Bounded(
                     low=torch.from_numpy(np.broadcast_to(state.low, state_shape).copy()),
                     high=torch.from_numpy(np.broadcast_to(state.high, state_shape).copy()),
@@ -116,7 +123,6 @@ class BatchedParkingEnv(EnvBase):
             },
             shape=batch,
         )
-        n_motions = self.scenario.robot.n_motions
         self.full_action_spec = Composite(
             {GROUP: Composite(action=Categorical(n_motions, shape=robots, dtype=torch.int64), shape=robots)},
             shape=batch,
@@ -133,9 +139,13 @@ class BatchedParkingEnv(EnvBase):
         tensor = torch.from_numpy(array)
         return tensor if self._on_cpu else tensor.to(self.device)
 
-    def _output(self, obs: np.ndarray, state: np.ndarray, flags: tuple[np.ndarray, ...], rewards: Any) -> TensorDict:
+    def _output(
+        self, obs: np.ndarray, mask: np.ndarray | None, state: np.ndarray, flags: tuple[np.ndarray, ...], rewards: Any
+    ) -> TensorDict:
         """The tensordict of one step or reset; ``flags`` = (done, terminated, truncated), ``(B,)`` each."""
         robot = {"observation": self._tensor(obs)}
+        if mask is not None:
+            robot["action_mask"] = self._tensor(mask.view(np.bool_))  # int8 0 / 1: the same bytes
         if rewards is not None:
             robot["reward"] = self._tensor(rewards.astype(np.float32)[..., None])
         done, terminated, truncated = (self._tensor(f[:, None]) for f in flags)
@@ -164,17 +174,18 @@ class BatchedParkingEnv(EnvBase):
             running = asked & ~self._restarted
             if not running.any() and self._current_obs is not None:
                 self._restarted = self._restarted & ~asked  # not in place: step tensors view `done`
-                return self._output(self._current_obs, self.sim.task.state(self.sim.poses), self._no_end(), None)
+                state = self.sim.task.state(self.sim.poses)
+                return self._output(self._current_obs, self._current_mask, state, self._no_end(), None)
             if not asked.all():
                 raise ValueError(
                     f"_reset: episodes {np.flatnonzero(running).tolist()} are running; a partial reset can only "
                     "restart episodes that ended (reset all of them instead)"
                 )
-        obs, _ = self.sim.reset(seed=self._seed)
+        obs, info = self.sim.reset(seed=self._seed)
         self._seed = None
         self._restarted[:] = False
-        self._current_obs = obs
-        return self._output(obs, self.sim.task.state(self.sim.poses), self._no_end(), None)
+        self._current_obs, self._current_mask = obs, info.get("action_mask")
+        return self._output(obs, self._current_mask, self.sim.task.state(self.sim.poses), self._no_end(), None)
 
     def _no_end(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         flag = np.zeros(self.sim.num_envs, dtype=bool)
@@ -185,14 +196,17 @@ class BatchedParkingEnv(EnvBase):
         action = tensordict.get((GROUP, "action"))
         actions = action.numpy() if self._on_cpu else action.cpu().numpy()
         obs, rewards, terminated, truncated, info = self.sim.step(actions)
+        mask = self._current_mask = info.get("action_mask")
         self._current_obs = obs
         done = terminated | truncated
-        # The state of the poses the step reached, before any restart (info["pose"]).
+        # The state (and masks) of the poses the step reached, before any restart (info["pose"]).
         state = self.sim.task.state(info["pose"])
         self._restarted = done.copy()  # the step's done tensor views `done`
         if np.count_nonzero(done):
             obs = np.where(done[:, None, None], info["final_obs"], obs)
-        return self._output(obs, state, (done, terminated, truncated), rewards)
+            if mask is not None:
+                mask = np.where(done[:, None, None], self.sim.task.masker(info["pose"]), mask)
+        return self._output(obs, mask, state, (done, terminated, truncated), rewards)
 
     def _set_seed(self, seed: int | None) -> None:
         """Seed episode ``b`` with ``seed + b`` at the next full reset.

@@ -54,7 +54,7 @@ def test_refusals():
 DISCRETE = [MappoConfig, IppoConfig, MasacConfig, IsacConfig, QmixConfig, VdnConfig, IqlConfig]
 
 
-def _experiment(algorithm, tmp_path, member=ParkingTask.THESIS, frames=48):
+def _experiment(algorithm, tmp_path, member=ParkingTask.THESIS, frames=48, **env):
     config = ExperimentConfig.get_from_yaml()
     config.max_n_frames = 2 * frames
     config.on_policy_collected_frames_per_batch = config.off_policy_collected_frames_per_batch = frames
@@ -72,7 +72,7 @@ def _experiment(algorithm, tmp_path, member=ParkingTask.THESIS, frames=48):
     config.create_json = False
     config.checkpoint_at_end = False
     config.save_folder = str(tmp_path)
-    task = member.get_task({"scenario": member.name.lower(), "max_steps": 6})
+    task = member.get_task({"scenario": member.name.lower(), "max_steps": 6, **env})
     return Experiment(
         task=task,
         algorithm_config=algorithm.get_from_yaml(),
@@ -99,5 +99,17 @@ def test_tiny_experiment_trains(algorithm, tmp_path):
 def test_every_discrete_algorithm_runs_on_every_scenario(algorithm, member, tmp_path):
     torch.set_num_threads(1)
     experiment = _experiment(algorithm, tmp_path, member)
+    experiment.run()
+    assert experiment.total_frames == 96
+
+
+@pytest.mark.parametrize("algorithm", [MappoConfig, QmixConfig])
+def test_action_masks_reach_the_policy(algorithm, tmp_path):
+    torch.set_num_threads(1)
+    task = ParkingTask.THESIS.get_task({"scenario": "thesis", "action_mask": True})
+    env = task.get_env_fun(num_envs=2, continuous_actions=False, seed=0, device="cpu")()
+    assert task.action_mask_spec(env)["robot", "action_mask"].shape == (3, 2)
+    assert list(task.observation_spec(env)["robot"].keys()) == ["observation"]
+    experiment = _experiment(algorithm, tmp_path, action_mask=True)
     experiment.run()
     assert experiment.total_frames == 96

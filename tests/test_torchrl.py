@@ -133,3 +133,31 @@ def test_staggered_ends_keep_each_steps_record(make_scenario):
         assert step["next", "robot", "observation"].numpy().tobytes() == final.tobytes()
         assert first.numpy().tobytes() == obs.tobytes()
     assert [True, False] in ended and [True, True] not in ended and [False, True] not in ended
+
+
+def test_action_masks_are_the_parallel_envs(make_scenario):
+    # robot_1 0.02 m ahead of robot_0: its backward arc is masked until the gap allows it.
+    scenario = make_scenario([[0.0, 0.0, 0.0], [0.13, 0.0, 0.0]], [[1.0, 1.0], [-1.0, -1.0]])
+    env = BatchedParkingEnv(scenario, num_envs=2, seed=0, max_steps=5, action_mask=True)
+    check_env_specs(env, seed=0)
+    spec = env.full_observation_spec["robot", "action_mask"]
+    assert spec.shape == (2, 2, 2) and spec.dtype == torch.bool
+    actions = np.zeros((12, 2, 2), dtype=np.int64)
+    actions[:, 0, 1] = 1  # slot 0 drives robot_1 into robot_0 (a collision), slot 1 spins until truncated
+    td = env.reset()
+    pars = [parallel_env(scenario, max_steps=5, action_mask=True) for _ in range(2)]
+    infos = [par.reset(seed=b)[1] for b, par in enumerate(pars)]
+    masks = lambda info: np.stack([info[f"robot_{i}"]["action_mask"] for i in range(2)]).astype(bool)  # noqa: E731
+    np.testing.assert_array_equal(td["robot", "action_mask"].numpy(), np.stack([masks(i) for i in infos]))
+    seen = []
+    for a in actions:
+        td["robot", "action"] = torch.from_numpy(a)
+        step, td = env.step_and_maybe_reset(td)
+        for b, par in enumerate(pars):
+            _, _, term, trunc, info = par.step({f"robot_{i}": int(m) for i, m in enumerate(a[b])})
+            np.testing.assert_array_equal(step["next", "robot", "action_mask"][b].numpy(), masks(info))
+            seen.append(masks(info))
+            if term["robot_0"] or trunc["robot_0"]:
+                info = par.reset()[1]
+            np.testing.assert_array_equal(td["robot", "action_mask"][b].numpy(), masks(info))
+    assert not np.stack(seen).all()  # some motion was masked
