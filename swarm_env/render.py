@@ -2,7 +2,8 @@
 
 :func:`draw_scene` draws one state on a matplotlib ``Axes`` in the seed's style: robots as red
 circles of their true radius with a heading mark, trails as lines, obstacles as blue discs,
-goals as squares (one colour per robot index for its trail, goal and predicted horizon), tube
+goals as hollow squares, starts as rings, each robot rimmed and labelled (one colour per robot
+index for its rim, start, trail, goal and predicted horizon), tube
 circles of radius ``R_M`` in black around the references, and the predicted horizon dashed.
 :class:`FrameCanvas` turns it into ``(H, W, 3)`` uint8 frames off screen (Agg);
 :class:`HumanWindow` shows it in a matplotlib window and degrades to off-screen drawing when
@@ -93,9 +94,10 @@ def draw_scene(
         raise ValueError(f"poses: expected shape ({n}, 3), got {poses.shape}")
     colours = [robot_colour(i) for i in range(n)]
     handles = [
-        Line2D([], [], ls="", marker="o", mfc=ROBOT_FACE, mec="darkred", ms=9, label="robot"),
+        Line2D([], [], ls="", marker="o", mfc=ROBOT_FACE, mec=colours[0], mew=2, ms=9, label="robot"),
+        Line2D([], [], ls="", marker="o", mfc="none", mec=colours[0], mew=1.5, ms=6, label="start"),
+        Line2D([], [], ls="", marker="s", mfc="none", mec=colours[0], mew=2, ms=8, label="goal"),
         Line2D([], [], ls="", marker="o", mfc=OBSTACLE_FACE, mec="navy", ms=11, label="obstacle"),
-        Line2D([], [], ls="", marker="s", mfc=colours[0], mec="black", ms=7, label="goal"),
     ]
     if scenario.n_obstacles:
         discs = [Circle(tuple(c), r) for c, r in zip(scenario.obstacle_centers, scenario.obstacle_radii, strict=True)]
@@ -106,7 +108,9 @@ def draw_scene(
     if references is not None:
         handles.append(_draw_references(ax, references, tube_radius, n))
     if predicted is not None:
-        handles.append(_draw_predicted(ax, predicted, colours))
+        drawn = _draw_predicted(ax, predicted, colours)
+        if drawn is not None:
+            handles.append(drawn)
     _draw_robots(ax, scenario, poses, colours)
     _finish_axes(ax, scenario, handles, title)
     return ax
@@ -137,12 +141,18 @@ def _draw_references(ax: Axes, references: np.ndarray, tube_radius: float | None
     return Line2D([], [], ls="", marker="o", mfc="none", mec="black", ms=11, label="tube $R_M$")
 
 
-def _draw_predicted(ax: Axes, predicted: np.ndarray, colours: list[str]) -> Line2D:
-    """The predicted horizon ``(N, N_p + 1, >= 2)``, dashed; the legend handle."""
+def _draw_predicted(ax: Axes, predicted: np.ndarray, colours: list[str]) -> Line2D | None:
+    """The predicted horizon ``(N, N_p + 1, >= 2)``, dashed; the legend handle (``None``: nothing to see).
+
+    A horizon in which no robot moves (all spinning, or all parked) draws no line, so it gets
+    no legend entry either.
+    """
     n = len(colours)
     horizon = np.asarray(predicted, dtype=np.float64)
     if horizon.ndim != 3 or horizon.shape[0] != n or horizon.shape[-1] < 2:
         raise ValueError(f"predicted: expected shape ({n}, N_p + 1, 3), got {horizon.shape}")
+    if not np.any(np.abs(np.diff(horizon[..., :2], axis=1)) > 0):
+        return None
     ax.add_collection(
         LineCollection([h[:, :2] for h in horizon], colors=colours, linestyles="--", linewidths=1.0, zorder=4)
     )
@@ -150,13 +160,22 @@ def _draw_predicted(ax: Axes, predicted: np.ndarray, colours: list[str]) -> Line
 
 
 def _draw_robots(ax: Axes, scenario: Scenario, poses: np.ndarray, colours: list[str]) -> None:
-    """Goals as squares, robots as red discs with a heading tick."""
+    """Starts as rings, robots as red discs rimmed in their colour with a heading tick and their
+    index, goals as hollow squares on top (a parked robot does not hide its goal)."""
     radius = scenario.robot.radius
-    ax.scatter(scenario.goals[:, 0], scenario.goals[:, 1], marker="s", s=45, c=colours, edgecolors="black", zorder=5)
+    starts = scenario.starts
+    ax.scatter(starts[:, 0], starts[:, 1], marker="o", s=30, facecolors="none", edgecolors=colours, zorder=5)
     bodies = [Circle(tuple(p[:2]), radius) for p in poses]
-    ax.add_collection(PatchCollection(bodies, facecolor=ROBOT_FACE, edgecolor="darkred", alpha=0.85, zorder=6))
+    ax.add_collection(
+        PatchCollection(bodies, facecolor=ROBOT_FACE, edgecolor=colours, linewidths=2.0, alpha=0.85, zorder=6)
+    )
     tips = poses[:, :2] + radius * np.stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])], axis=-1)
     ax.add_collection(LineCollection(np.stack([poses[:, :2], tips], axis=1), colors="black", linewidths=1.5, zorder=7))
+    ax.scatter(scenario.goals[:, 0], scenario.goals[:, 1], marker="s", s=60, facecolors="none", edgecolors=colours,
+               linewidths=2.0, zorder=8)  # fmt: skip
+    for i, p in enumerate(poses):
+        ax.annotate(str(i), tuple(p[:2]), xytext=(radius * 120, radius * 120), textcoords="offset points",
+                    fontsize="x-small", color=colours[i], zorder=9)  # fmt: skip
 
 
 def _finish_axes(ax: Axes, scenario: Scenario, handles: list[Line2D], title: str | None) -> None:

@@ -31,7 +31,7 @@ def test_draw_scene_full(ax) -> None:
     scenario = load_scenario("thesis")
     poses = scenario.starts.copy()
     trails = np.stack([poses + [0.01 * k, 0.0, 0.0] for k in range(5)])
-    predicted = np.repeat(poses[:, None, :], 4, axis=1)
+    predicted = np.repeat(poses[:, None, :], 4, axis=1) + np.arange(4)[None, :, None] * [0.01, 0.0, 0.0]
     draw_scene(
         ax,
         scenario,
@@ -47,7 +47,7 @@ def test_draw_scene_full(ax) -> None:
     assert ax.get_aspect() == 1.0
     assert ax.get_xlabel() == "x (m)" and ax.get_ylabel() == "y (m)"
     assert ax.get_title() == "t"
-    assert _legend_labels(ax) == ["robot", "obstacle", "goal", "trail", "tube $R_M$", "predicted"]
+    assert _legend_labels(ax) == ["robot", "start", "goal", "obstacle", "trail", "tube $R_M$", "predicted"]
     patches = [c for c in ax.collections if isinstance(c, PatchCollection)]
     sizes = sorted(len(c.get_paths()) for c in patches)
     assert sizes == [2, 3, 3]  # obstacles, tubes, robots
@@ -60,6 +60,30 @@ def test_draw_scene_full(ax) -> None:
     np.testing.assert_allclose(trail_lines.get_segments()[1], trails[:, 1, :2])
     colours = trail_lines.get_colors()
     np.testing.assert_allclose(colours[2][:3], matplotlib.colors.to_rgb(robot_colour(2)))
+    # each body is red, rimmed in its robot's colour, and labelled with its index
+    for i in range(3):
+        np.testing.assert_allclose(robots.get_edgecolor()[i][:3], matplotlib.colors.to_rgb(robot_colour(i)))
+    assert sorted(t.get_text() for t in ax.texts) == ["0", "1", "2"]
+
+
+def test_starts_are_marked_and_goals_stay_visible_over_parked_robots(ax) -> None:
+    scenario = load_scenario("thesis")
+    parked = np.concatenate([scenario.goals, np.zeros((3, 1))], axis=1)
+    draw_scene(ax, scenario, parked)
+    bodies = [c for c in ax.collections if isinstance(c, PatchCollection)][-1]
+    marks = [c for c in ax.collections if type(c).__name__ == "PathCollection"]
+    starts, goals = marks  # scatter layers, in drawing order
+    np.testing.assert_allclose(starts.get_offsets(), scenario.starts[:, :2])
+    np.testing.assert_allclose(goals.get_offsets(), scenario.goals)
+    assert goals.get_zorder() > bodies.get_zorder()  # drawn over the robot that sits on it
+    assert len(goals.get_facecolor()) == 0 or goals.get_facecolor()[0][3] == 0  # hollow: the robot shows through
+
+
+def test_a_horizon_that_does_not_move_gets_no_legend_entry(ax) -> None:
+    scenario = load_scenario("thesis")
+    still = np.repeat(scenario.starts[:, None, :], 4, axis=1)
+    draw_scene(ax, scenario, scenario.starts, predicted=still)
+    assert "predicted" not in _legend_labels(ax)
 
 
 def test_robot_bodies_have_the_true_radius(ax) -> None:
@@ -78,7 +102,7 @@ def test_robot_bodies_have_the_true_radius(ax) -> None:
 def test_draw_scene_minimal_legend_and_references_without_tube(ax) -> None:
     scenario = load_scenario("thesis")
     draw_scene(ax, scenario, scenario.starts, references=scenario.goals)
-    assert _legend_labels(ax) == ["robot", "obstacle", "goal", "reference"]
+    assert _legend_labels(ax) == ["robot", "start", "goal", "obstacle", "reference"]
 
 
 @pytest.mark.parametrize(

@@ -94,6 +94,7 @@ def animate_episode(
             title=f"{title + ': ' if title else ''}step {t}",
         )
 
+    fig.subplots_adjust(bottom=0.22)  # room for the legend below the axes
     animation = FuncAnimation(fig, frame, frames=len(indices))
     animation.save(path, writer=PillowWriter(fps=fps))
     return path
