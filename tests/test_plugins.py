@@ -172,3 +172,23 @@ def test_the_evaluation_harness_imports_no_controller_package():
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert proc.stdout.strip() == "[]"
+
+
+BLOCK_TORCH = """
+import sys
+class Refuse:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("torch", "stable_baselines3", "sb3_contrib"):
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+sys.meta_path.insert(0, Refuse())
+from swarm_env.evaluation.cli import main
+raise SystemExit(main(["--controller", "ppo:docs/rl/model.zip", "--max-steps", "2", "--no-progress"]))
+"""
+
+
+def test_ppo_without_the_rl_extra_is_one_line_naming_the_extra():
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, "-c", BLOCK_TORCH], capture_output=True, text=True, cwd=root, check=False)
+    assert proc.returncode == 2, proc.stderr
+    (line,) = proc.stderr.strip().splitlines()
+    assert "'ppo' needs 'torch', which is not installed" in line and "pip install -e '.[rl]'" in line
