@@ -19,8 +19,6 @@ from swarm_env.scenario import Scenario
 
 #: Gymnasium id of :class:`ParkingGymEnv`.
 ENV_ID = "swarm_env/Parking-v0"
-#: Per-robot entries of ``info``, stacked along the robot axis.
-_ROBOT_INFO = ("pose", "goal", "distance", "parked", "collided")
 
 
 class ParkingGymEnv(gymnasium.Env):
@@ -53,7 +51,8 @@ class ParkingGymEnv(gymnasium.Env):
     ## Info
 
     ``{"pose": (N, 3), "goal": (N, 2), "distance": (N,), "parked": (N,), "collided": (N,)}``
-    (the per-robot infos of the ParallelEnv stacked), plus ``"rewards": (N,)`` after a step.
+    (the per-robot infos of the ParallelEnv stacked; ``"action_mask": (N, M)`` too with
+    ``action_mask=True``), plus ``"rewards": (N,)`` after a step.
 
     ## Seeding
 
@@ -146,7 +145,7 @@ class ParkingGymEnv(gymnasium.Env):
         return np.concatenate([obs[a] for a in self.agents])
 
     def _stack(self, infos: dict[str, dict[str, Any]]) -> dict[str, Any]:
-        return {key: np.array([infos[a][key] for a in self.agents]) for key in _ROBOT_INFO}
+        return {key: np.array([infos[a][key] for a in self.agents]) for key in infos[self.agents[0]]}
 
     def state(self) -> np.ndarray:
         """The ParallelEnv's global state (flat float32, ``parallel.state_space``)."""

@@ -148,3 +148,17 @@ def test_stable_baselines3_make_vec_env():
     model.learn(total_timesteps=32)  # crosses an episode end (max_steps = 8): SB3's auto-reset
     assert model.num_timesteps == 32
     vec.close()
+
+
+def test_action_masks_stacked_in_info():
+    env = ParkingGymEnv("thesis", action_mask=True)
+    par = parallel_env("thesis", action_mask=True)
+    _, info = env.reset(seed=0)
+    _, par_infos = par.reset(seed=0)
+    expected = np.array([par_infos[a]["action_mask"] for a in par.possible_agents])
+    assert info["action_mask"].shape == (3, 2) and info["action_mask"].tobytes() == expected.tobytes()
+    _, _, _, _, info = env.step(np.ones(3, dtype=np.int64))
+    par_infos = par.step(dict.fromkeys(par.possible_agents, 1))[4]
+    assert (
+        info["action_mask"].tobytes() == np.array([par_infos[a]["action_mask"] for a in par.possible_agents]).tobytes()
+    )
