@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -529,7 +530,7 @@ def random_scenario(
     n_robots: int = 4,
     n_obstacles: int = 2,
     seed: int = 0,
-    arena_size: float = 4.0,
+    arena_size: float | None = None,
     min_spacing: float = 0.3,
     obstacle_radius: tuple[float, float] = (0.1, 0.25),
     base: str = "thesis",
@@ -539,7 +540,9 @@ def random_scenario(
     Starts, goals and obstacles are drawn uniformly in the square ``[-a/2, a/2]^2`` by
     rejection: every start and goal keeps ``min_spacing`` (m) of free space from every other
     start (goal) and from every obstacle surface beyond the robot radius. Robot model,
-    ``dt``, tolerance and disturbance come from the ``base`` scenario.
+    ``dt``, tolerance and disturbance come from the ``base`` scenario. The default arena
+    (``arena_size=None``) is :func:`default_arena_size`: 4 m up to 8 robots, then growing
+    with ``sqrt(N)``.
 
     Raises:
         ValueError: a bad argument, or no layout found (arena too small for the request).
@@ -548,6 +551,8 @@ def random_scenario(
         check_int("n_robots", n_robots, 1)
         check_int("n_obstacles", n_obstacles, 0)
         check_int("seed", seed, 0)
+        if arena_size is None:
+            arena_size = default_arena_size(n_robots)
         check_number("arena_size", arena_size, positive=True)
         check_number("min_spacing", min_spacing)
         lo_r, hi_r = (check_number(f"obstacle_radius[{i}]", r, positive=True) for i, r in enumerate(obstacle_radius))
@@ -580,6 +585,18 @@ def random_scenario(
         controllers={},
     )
     return scenario_from_dict(template, source=template["name"])
+
+
+def default_arena_size(n_robots: int) -> float:
+    """Side of the default square arena of :func:`random_scenario` for ``n_robots`` (m).
+
+    4 m up to 8 robots, so every name without ``arena=`` keeps the layout it always had;
+    beyond, ``4 sqrt(N / 6)``, six robots per 16 square metres (the thesis-like density of the
+    small teams): 8 m for 24 robots, 16 m for 96, where ``random:N=96,obstacles=8`` places.
+    """
+    if n_robots <= 8:
+        return 4.0
+    return 4.0 * math.sqrt(n_robots / 6.0)
 
 
 def _draw_layout(

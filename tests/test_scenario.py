@@ -1,6 +1,7 @@
 """Scenario files: the built-in thesis scenario, validation of every bad input, the generator."""
 
 import copy
+import hashlib
 import json
 import math
 import tomllib
@@ -296,3 +297,18 @@ def test_bad_ranges_are_value_errors(name, problem):
 def test_loading_a_name_with_a_range_says_to_expand_it():
     with pytest.raises(ValueError, match=r"seed: '0..99' is a range of 100 scenarios; expand the name first"):
         load_scenario("random:N=3,obstacles=2,seed=0..99")
+
+
+def test_default_arena_keeps_small_layouts_and_grows_with_the_team():
+    # Digest of these layouts as drawn before the arena grew with N (fixed 4 m arena).
+    digest = hashlib.sha256()
+    for n in range(1, 9):
+        for k in (0, 2, 3):
+            for seed in range(5):
+                digest.update(json.dumps(random_scenario(n, k, seed=seed).to_dict(), sort_keys=True).encode())
+    assert digest.hexdigest() == "a6f077440dc028535bfe7d86a0e0f75168dd3a5ae0f32659676cbb5f07633c02"
+    big = load_scenario("random:N=96,obstacles=8,seed=7")
+    assert big.n_robots == 96 and big.n_obstacles == 8
+    assert big.arena == pytest.approx((-8.0, 8.0, -8.0, 8.0))  # 4 sqrt(96 / 6) = 16 m
+    assert load_scenario("random:N=24,obstacles=4,seed=0").arena[1] == pytest.approx(4.0)
+    assert load_scenario("random:N=24,obstacles=4,arena=5,seed=0").arena[1] == pytest.approx(2.5)
