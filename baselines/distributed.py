@@ -8,7 +8,14 @@ from typing import Any
 
 import numpy as np
 
-from baselines.switching import NominalMPC, RobustMPC, StochasticMPC, StochasticSettings, SwitchingMPC
+from baselines.switching import (
+    MAX_SEQUENCES,
+    NominalMPC,
+    RobustMPC,
+    StochasticMPC,
+    StochasticSettings,
+    SwitchingMPC,
+)
 from swarm_env.dynamics import step
 from swarm_env.evaluation.controller import SAFE_MOTION, Controller, Plan, build_settings
 from swarm_env.scenario import Scenario
@@ -17,6 +24,9 @@ from swarm_env.validation import check_choice, check_int, check_number
 #: The per-robot problem's strategy (the switching MPC whose cost and constraints each robot uses).
 STRATEGIES = {"nominal": NominalMPC, "robust": RobustMPC, "stochastic": StochasticMPC}
 ROUNDS = ("sequential", "jacobi")
+#: Chunk sizes of a robot's cost-sorted candidates checked against its neighbours, the last one
+#: large enough for the whole table.
+_CHUNKS = (8, 64, MAX_SEQUENCES)
 
 
 @dataclass(frozen=True)
@@ -196,16 +206,25 @@ class DistributedMPC(Controller):
     ) -> int:
         """Robot ``i``'s cheapest sequence that keeps its constraints against the neighbours' plans; spin if none."""
         engine = self.engine
-        ok = feasible[i].copy()
-        if len(neighbours):
-            unc = engine.propagation.propagate(plans[neighbours])  # (J, N_p)
-            pair_ok = engine.pair_feasible(
-                positions[i][:, None], engine.uncertainty[:, None], plan_positions[neighbours][None], unc[None]
-            )  # (S, J)
-            ok &= pair_ok.all(axis=1)
-        if not ok.any():
-            return 0  # row 0 spins throughout
-        return int(np.argmin(np.where(ok, costs[i], np.inf)))
+        candidates = np.flatnonzero(feasible[i])
+        if not len(neighbours):
+            return int(candidates[np.argmin(costs[i, candidates])]) if len(candidates) else 0
+        # Cheapest first, in chunks: the pair check usually accepts one of the first few, so the
+        # rest of the table is never checked. The stable sort keeps argmin's lowest-index tie rule.
+        candidates = candidates[np.argsort(costs[i, candidates], kind="stable")]
+        unc = engine.propagation.propagate(plans[neighbours])[None]  # (1, J, N_p)
+        others = plan_positions[neighbours][None]  # (1, J, N_p, 2)
+        start = 0
+        for size in _CHUNKS:
+            chunk = candidates[start : start + size]
+            if not len(chunk):
+                break
+            ok = engine.pair_feasible(positions[i, chunk][:, None], engine.uncertainty[chunk][:, None], others, unc)
+            hit = np.flatnonzero(ok.all(axis=1))
+            if len(hit):
+                return int(chunk[hit[0]])
+            start += size
+        return 0  # row 0 spins throughout
 
     def _consistent(self, i: int, neighbours: np.ndarray, plans: np.ndarray, plan_positions: np.ndarray) -> bool:
         engine = self.engine

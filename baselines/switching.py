@@ -273,15 +273,23 @@ class SwitchingMPC(Controller):
 
     def predict(self, poses: np.ndarray) -> np.ndarray:
         """Predicted positions of every sequence of every robot, ``(N, S, N_p, 2)``."""
-        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        c, s = np.cos(poses[:, 2])[:, None, None], np.sin(poses[:, 2])[:, None, None]
         ox, oy = self._offsets[..., 0], self._offsets[..., 1]  # (S, N_p)
-        x = poses[:, 0, None, None] + c[:, None, None] * ox - s[:, None, None] * oy
-        y = poses[:, 1, None, None] + s[:, None, None] * ox + c[:, None, None] * oy
-        return np.stack([x, y], axis=-1)
+        out = np.empty((len(poses), *ox.shape, 2))
+        # Written in place (no stack of two temporaries): the hot path of large teams.
+        x, y, tmp = out[..., 0], out[..., 1], np.empty((len(poses), *ox.shape))
+        np.add(poses[:, 0, None, None], np.multiply(c, ox, out=x), out=x)
+        np.subtract(x, np.multiply(s, oy, out=tmp), out=x)
+        np.add(poses[:, 1, None, None], np.multiply(s, ox, out=y), out=y)
+        np.add(y, np.multiply(c, oy, out=tmp), out=y)
+        return out
 
     def sequence_costs(self, positions: np.ndarray) -> np.ndarray:
         """Objective of every sequence of every robot, ``(N, S)``: stage costs (+ terminal cost)."""
-        d2 = ((positions - self.scenario.goals[:, None, None, :]) ** 2).sum(axis=-1)  # (N, S, N_p)
+        goals = self.scenario.goals
+        dx = positions[..., 0] - goals[:, 0, None, None]
+        dy = positions[..., 1] - goals[:, 1, None, None]
+        d2 = dx * dx + dy * dy  # (N, S, N_p); the same sum as over the last axis, without a size-2 reduction
         cost = self.stage_cost.stage(d2, self.uncertainty).sum(axis=-1)
         if self.guide is not None:
             cost = cost + self.settings.terminal_weight * self.guide.distance(positions[:, :, -1, :]) ** 2
