@@ -150,7 +150,7 @@ def test_controller_rejects_missing_files_and_mismatched_scenarios(trained, tmp_
         PPOController("thesis", model=trained / "model.zip", horizon=3)
 
 
-def test_only_ppo_is_accepted():
+def test_unknown_algorithms_are_rejected():
     result = _run("-m", "train.ppo", "--algo", "sac", "--out", "unused", "--timesteps", "10")
     assert result.returncode == 2 and "invalid choice: 'sac'" in result.stderr
 

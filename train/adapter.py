@@ -213,6 +213,14 @@ class ParkingVecEnv(VecEnv):
         Raises:
             ValueError: wrong length, non-integer or out-of-range motions (naming the index).
         """
+        self._actions = self.check_actions(actions)
+
+    def check_actions(self, actions: np.ndarray) -> np.ndarray:
+        """The motions ``(num_envs,)`` as ``(copies, N)`` int64, checked.
+
+        Raises:
+            ValueError: wrong length, non-integer or out-of-range motions (naming the index).
+        """
         array = np.asarray(actions)
         if array.shape not in ((self.num_envs,), (self.num_envs, 1)) or array.dtype.kind not in "iu":
             raise ValueError(f"actions: expected {self.num_envs} integer motions, got {array.dtype} {array.shape}")
@@ -220,7 +228,7 @@ class ParkingVecEnv(VecEnv):
         bad = np.flatnonzero((array < 0) | (array >= self.action_space.n))
         if len(bad):
             raise ValueError(f"actions[{bad[0]}]: motion {array.flat[bad[0]]} is not in [0, {self.action_space.n})")
-        self._actions = array
+        return array
 
     def step_wait(self) -> VecEnvStepReturn:
         """Step every copy once: ``(obs, rewards, dones, infos)``, all of length ``num_envs``."""
@@ -285,6 +293,18 @@ class ParkingVecEnv(VecEnv):
                 info = infos[c * n + i]
                 info["terminal_observation"] = final[c, i]
                 info["TimeLimit.truncated"] = bool(truncated[c] and not terminated[c])
+
+    def copy_states(self) -> list[tuple[Scenario, np.ndarray]]:
+        """Each copy's scenario (after overrides) and current poses ``(N, 3)`` (views, not copies)."""
+        if self.curriculum is None:
+            sim = self.sims[0]
+            return [(sim.scenario, sim.poses[c]) for c in range(self.copies)]
+        return [(sim.scenario, sim.poses[0]) for sim in self.sims]
+
+    @property
+    def has_masks(self) -> bool:
+        """Whether the simulators compute action masks (built with ``action_mask=True``)."""
+        return bool(self.overrides.get("action_mask", False))
 
     def task_settings_dict(self) -> dict[str, Any]:
         """The :class:`swarm_env.batched.TaskSettings` of the copies as plain data (saved with a model)."""

@@ -20,6 +20,8 @@ from matplotlib.figure import Figure
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm.auto import tqdm
 
+from baselines.shield import ShieldedController
+from swarm_env.evaluation.controller import Controller
 from swarm_env.evaluation.report import summarize
 from swarm_env.evaluation.runner import evaluate
 from swarm_env.scenario import Scenario
@@ -84,9 +86,21 @@ class SharedEvaluation(BaseCallback):
     """
 
     def __init__(
-        self, scenario: Scenario, every: int, episodes: int, max_steps: int | None, held_out: list[Scenario]
+        self,
+        scenario: Scenario,
+        every: int,
+        episodes: int,
+        max_steps: int | None,
+        held_out: list[Scenario],
+        controller: type[PPOController] = PPOController,
+        shield: bool = False,
     ) -> None:
+        """Args: the training scenario, robot-steps between runs (0: only on demand), episodes on it, their
+        cap, the held-out layouts, the controller class of the model, and whether to run behind the shield.
+        """
         super().__init__()
+        self.controller = controller
+        self.shield = shield
         self.scenario = scenario
         self.held_out = held_out
         self.every = every
@@ -104,7 +118,9 @@ class SharedEvaluation(BaseCallback):
     def _measure(self, scenarios: list[Scenario], episodes: int) -> dict[str, float]:
         records = []
         for scenario in scenarios:
-            controller = PPOController(scenario, model=self.model)
+            controller: Controller = self.controller(scenario, model=self.model)
+            if self.shield:
+                controller = ShieldedController(controller)
             result, _ = evaluate(
                 controller, scenario, episodes=episodes, seed=0, max_steps=self.max_steps, show_progress=False
             )

@@ -18,9 +18,11 @@ import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3 import PPO
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from swarm_env.evaluation.controller import Controller, Plan, build_settings
+from swarm_env.masks import ActionMasker
 from swarm_env.scenario import Scenario
 from swarm_env.task import Task, TaskSettings
 from swarm_env.validation import check_bool
@@ -62,13 +64,13 @@ def one_torch_thread() -> Iterator[None]:
         torch.set_num_threads(before)
 
 
-def load_model(model: str | Path | PPO) -> PPO:
-    """A PPO model from a ``model.zip`` path (or the model itself), on CPU.
+def load_model(model: str | Path | BaseAlgorithm, algorithm: type[BaseAlgorithm] = PPO) -> BaseAlgorithm:
+    """A model of class ``algorithm`` from a ``model.zip`` path (or the model itself), on CPU.
 
     Raises:
-        ValueError: a directory, a missing file, or a file that is not an SB3 PPO archive.
+        ValueError: a directory, a missing file, or a file that is not an archive of ``algorithm``.
     """
-    if isinstance(model, PPO):
+    if isinstance(model, algorithm):
         return model
     path = Path(model)
     if path.is_dir():
@@ -82,9 +84,11 @@ def load_model(model: str | Path | PPO) -> PPO:
     if not path.is_file():
         raise ValueError(f"model: file not found: {str(model)!r}")
     try:
-        return PPO.load(path, device="cpu")
+        return algorithm.load(path, device="cpu")
     except Exception as err:  # noqa: BLE001 - any unreadable archive is a bad argument
-        raise ValueError(f"model: {str(model)!r} is not a stable-baselines3 PPO model.zip ({err})") from None
+        raise ValueError(
+            f"model: {str(model)!r} is not a stable-baselines3 {algorithm.__name__} model.zip ({err})"
+        ) from None
 
 
 class PPOController(Controller):
@@ -93,9 +97,15 @@ class PPOController(Controller):
     name = "ppo"
     settings_class = PPOSettings
     argument = "model"
+    #: The SB3 algorithm class of the archives this controller loads.
+    algorithm: type[BaseAlgorithm] = PPO
 
     def __init__(
-        self, scenario: Scenario | str | Path, model: str | Path | PPO, deterministic: bool = True, **settings: Any
+        self,
+        scenario: Scenario | str | Path,
+        model: str | Path | BaseAlgorithm,
+        deterministic: bool = True,
+        **settings: Any,
     ) -> None:
         """Load the policy and check it fits the scenario.
 
@@ -110,11 +120,11 @@ class PPOController(Controller):
                 space does not match the scenario (naming both shapes).
         """
         super().__init__(scenario)
-        label = "<memory>" if isinstance(model, PPO) else str(model)
+        label = "<memory>" if isinstance(model, BaseAlgorithm) else str(model)
         self.settings = build_settings(
             self.settings_class, self.name, self.scenario, {"model": label, "deterministic": deterministic, **settings}
         )
-        self.model = load_model(model)
+        self.model = load_model(model, self.algorithm)
         saved = getattr(self.model, "swarm_task", None) or {}
         self.task_settings = TaskSettings(**{k: saved[k] for k in OBSERVATION_FIELDS if k in saved})
         self.task = Task(self.scenario, self.task_settings, 1)
@@ -139,13 +149,60 @@ class PPOController(Controller):
         batch = np.asarray(poses, dtype=np.float64)[None]  # (1, N, 3)
         return self.task.observe(batch, self.task.measure(batch))[0]
 
+    def predict_kwargs(self, poses: np.ndarray) -> dict[str, Any]:
+        """Extra arguments of ``model.predict`` and of the policy's distribution at ``poses`` (none for PPO)."""
+        return {}
+
     def plan(self, poses: np.ndarray) -> Plan:
         """One motion per robot from the shared policy; cost = sum of squared goal distances, eq. (9)."""
         obs = self.observations(poses)
         with one_torch_thread():
-            actions, _ = self.model.predict(obs, deterministic=self.settings.deterministic)
+            actions, _ = self.model.predict(
+                obs, deterministic=self.settings.deterministic, **self.predict_kwargs(poses)
+            )
         cost = float(np.sum((np.asarray(poses)[:, :2] - self.scenario.goals) ** 2))
         return Plan(np.asarray(actions, dtype=np.int64).reshape(-1, 1), cost, "feasible")
+
+    def probabilities(self, poses: np.ndarray) -> np.ndarray:
+        """``(N, M)``: the policy's probability of each motion for each robot (a safety shield's tie-break)."""
+        obs, _ = self.model.policy.obs_to_tensor(self.observations(poses))
+        with one_torch_thread(), torch.no_grad():
+            distribution = self.model.policy.get_distribution(obs, **self.predict_kwargs(poses))
+            return distribution.distribution.probs.numpy().astype(np.float64)
+
+
+class MaskablePPOController(PPOController):
+    """A trained sb3-contrib MaskablePPO policy, its motions masked by the env's action masks (SPEC section 10).
+
+    The masks are those of ``action_mask=True`` in the env, computed here from the poses with
+    :class:`swarm_env.masks.ActionMasker` on the evaluated scenario (its disturbance bound), so
+    the policy only ever picks motions that are safe whatever the neighbours do.
+    ``swarm-eval --controller maskable-ppo:PATH``.
+    """
+
+    name = "maskable-ppo"
+
+    def __init__(
+        self,
+        scenario: Scenario | str | Path,
+        model: str | Path | BaseAlgorithm,
+        deterministic: bool = True,
+        **settings: Any,
+    ) -> None:
+        """As :class:`PPOController`, for a MaskablePPO ``model.zip``."""
+        from sb3_contrib import MaskablePPO
+
+        self.algorithm = MaskablePPO
+        super().__init__(scenario, model, deterministic, **settings)
+        self.masker = ActionMasker(self.scenario)
+
+    def action_masks(self, poses: np.ndarray) -> np.ndarray:
+        """``(N, M)`` bool: the motions each robot may take at ``poses`` (:class:`swarm_env.masks.ActionMasker`)."""
+        return self.masker(np.asarray(poses, dtype=np.float64)[None])[0].astype(bool)
+
+    def predict_kwargs(self, poses: np.ndarray) -> dict[str, Any]:
+        """The action masks at ``poses``, for ``predict`` and the masked distribution."""
+        return {"action_masks": self.action_masks(poses)}
 
 
 class GoalFeatures(BaseFeaturesExtractor):

@@ -1,4 +1,4 @@
-"""``swarm-train``: PPO (stable-baselines3) with one policy shared by all robots.
+"""``swarm-train``: PPO (stable-baselines3) or MaskablePPO (sb3-contrib) with one policy shared by all robots.
 
 Read top to bottom, CleanRL style: the settings dataclass (its fields are the flags, their
 docstrings the help, :mod:`swarm_env.evaluation.flags`), the pieces of a run (adapter, model,
@@ -12,6 +12,15 @@ Example::
 
     swarm-train --algo ppo --scenario thesis --timesteps 2000000 --out runs/thesis --seed 1
     swarm-eval --controller ppo:runs/thesis/model.zip --scenario thesis
+    swarm-train --algo maskable-ppo --disturbance multiplicative --magnitude 0.4 --shield --out runs/safe
+    swarm-eval --controller maskable-ppo:runs/safe/model.zip --scenario thesis --shield
+
+``--algo maskable-ppo`` builds the adapter with ``action_mask=True`` (:mod:`swarm_env.masks`)
+and trains sb3-contrib's MaskablePPO on it: the policy samples only allowed motions. ``--shield``
+puts :class:`train.safety.ShieldedVecEnv` on the adapter, so the executed motion is the
+shielded one (what the rollout buffer then stores: :mod:`train.safety`); the training-time
+evaluation runs behind the shield too. ``--disturbance``, ``--distribution`` and
+``--magnitude`` train (and evaluate) under the seed's disturbances.
 
 Timesteps are robot-steps: one step of a copy of ``N`` robots counts ``N`` (SB3 counts
 sub-environment steps, and every robot is one sub-environment, :mod:`train.adapter`).
@@ -37,20 +46,22 @@ from swarm_env.scenario import Scenario, load_scenario
 from swarm_env.validation import check_choice, check_int, check_number
 
 if TYPE_CHECKING:
-    from stable_baselines3 import PPO
+    from stable_baselines3.common.base_class import BaseAlgorithm
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecEnv
 
     from train.adapter import ParkingVecEnv
     from train.monitoring import SharedEvaluation
+    from train.policy import PPOController
 
-Algorithm = Literal["ppo"]
+Algorithm = Literal["ppo", "maskable-ppo"]
 Curriculum = Literal["none", "random"]
 ALGORITHMS: tuple[str, ...] = typing.get_args(Algorithm)
 CURRICULA: tuple[str, ...] = typing.get_args(Curriculum)
+DISTRIBUTIONS = ("bounded", "gaussian")
 
 #: Top-level modules of the ``rl`` extra, and how to install it (torch's CPU wheel first).
-RL_MODULES = ("torch", "stable_baselines3", "tensorboard")
+RL_MODULES = ("torch", "stable_baselines3", "sb3_contrib", "tensorboard")
 RL_INSTALL = "pip install torch==2.13.0 && pip install -e '.[rl]'"
 
 
@@ -61,7 +72,7 @@ class TrainSettings:
     out: str
     """output directory: model.zip, settings.json, learning_curve.png, tb/ logs, checkpoints/"""
     algo: Algorithm = "ppo"
-    """RL algorithm; only ppo is implemented"""
+    """RL algorithm: ppo (stable-baselines3) or maskable-ppo (sb3-contrib, on the env's action masks)"""
     scenario: str = "thesis"
     """training and evaluation scenario: built-in name, TOML path or random:..."""
     timesteps: int = 2_000_000
@@ -81,8 +92,12 @@ class TrainSettings:
     disturbance: str | None = None
     """override the disturbance kind (none, multiplicative, additive, ...) in training and evaluation;
     unset: the scenario's"""
+    distribution: str | None = None
+    """override the disturbance distribution (bounded, gaussian); unset: the scenario's"""
     magnitude: float | None = None
     """override the disturbance magnitude; unset: the scenario's"""
+    shield: bool = False
+    """execute the shielded motions in training (SPEC section 10) and evaluate behind the shield"""
     train_max_steps: int | None = None
     """episode length in training; unset: the scenario's max_steps"""
     n_steps: int = 256
@@ -135,6 +150,8 @@ class TrainSettings:
         check_choice("curriculum", self.curriculum, CURRICULA)
         if self.disturbance is not None:
             check_choice("disturbance", self.disturbance, disturbance_kinds(), "kind")
+        if self.distribution is not None:
+            check_choice("distribution", self.distribution, DISTRIBUTIONS)
         if not self.out:
             raise ValueError("out: an output directory is required, got ''")
         for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "eval_episodes"):
@@ -161,7 +178,8 @@ class TrainSettings:
 def build_parser() -> argparse.ArgumentParser:
     """The flags of :class:`TrainSettings` (:func:`swarm_env.evaluation.flags.add_dataclass_arguments`)."""
     parser = argparse.ArgumentParser(
-        prog="swarm-train", description="PPO (stable-baselines3) with one policy shared by all robots."
+        prog="swarm-train",
+        description="PPO (stable-baselines3) or MaskablePPO (sb3-contrib) with one policy shared by all robots.",
     )
     add_dataclass_arguments(parser, TrainSettings)
     return parser
@@ -170,24 +188,33 @@ def build_parser() -> argparse.ArgumentParser:
 # --------------------------------------------------------------------------- the pieces of a run
 
 
+def disturbance_overrides(args: TrainSettings) -> dict[str, Any]:
+    """The disturbance fields the flags set (kind, distribution, magnitude)."""
+    fields = (("disturbance", args.disturbance), ("distribution", args.distribution), ("magnitude", args.magnitude))
+    return {k: v for k, v in fields if v is not None}
+
+
 def training_scenario(args: TrainSettings) -> Scenario:
     """The scenario of ``--scenario`` with the disturbance overrides (training and evaluation)."""
     scenario = load_scenario(args.scenario)
-    overrides = {k: v for k, v in (("disturbance", args.disturbance), ("magnitude", args.magnitude)) if v is not None}
+    overrides = disturbance_overrides(args)
     return scenario.with_overrides(**overrides) if overrides else scenario
 
 
-def make_env(args: TrainSettings, scenario: Scenario) -> ParkingVecEnv:
-    """The training adapter: the fixed scenario, or random scenarios with its number of robots."""
-    from train.adapter import ParkingVecEnv, RandomScenarios
+def make_env(args: TrainSettings, scenario: Scenario) -> tuple[ParkingVecEnv, VecEnv]:
+    """The training adapter (the fixed scenario, or random scenarios with its number of robots); and the
+    env the algorithm steps: the adapter, behind the shield with ``--shield``.
 
-    overrides: dict[str, Any] = {}
-    if args.disturbance is not None:
-        overrides["disturbance"] = args.disturbance
-    if args.magnitude is not None:
-        overrides["magnitude"] = args.magnitude
+    Action masks are computed for MaskablePPO, and for the shield (its fast path, :mod:`train.safety`).
+    """
+    from train.adapter import ParkingVecEnv, RandomScenarios
+    from train.safety import ShieldedVecEnv
+
+    overrides: dict[str, Any] = disturbance_overrides(args)
     if args.train_max_steps is not None:
         overrides["max_steps"] = args.train_max_steps
+    if args.algo == "maskable-ppo" or args.shield:
+        overrides["action_mask"] = True
     source: Scenario | RandomScenarios = scenario
     if args.curriculum == "random":
         source = RandomScenarios(
@@ -197,25 +224,36 @@ def make_env(args: TrainSettings, scenario: Scenario) -> ParkingVecEnv:
             mix_in=scenario,
             mix_in_probability=args.curriculum_mix,
         )
-    return ParkingVecEnv(source, copies=args.n_envs, **overrides)
+    adapter = ParkingVecEnv(source, copies=args.n_envs, **overrides)
+    return adapter, (ShieldedVecEnv(adapter) if args.shield else adapter)
 
 
-def make_model(args: TrainSettings, adapter: ParkingVecEnv, out: Path) -> tuple[PPO, VecEnv]:
-    """SB3's PPO on the adapter (monitored, rewards normalised when asked); and the wrapped env."""
-    import torch
+def algorithm_class(algo: str) -> type[BaseAlgorithm]:
+    """The SB3 class of ``--algo`` (sb3-contrib's MaskablePPO for ``maskable-ppo``)."""
+    if algo == "maskable-ppo":
+        from sb3_contrib import MaskablePPO
+
+        return MaskablePPO
     from stable_baselines3 import PPO
+
+    return PPO
+
+
+def make_model(args: TrainSettings, adapter: ParkingVecEnv, stepped: VecEnv, out: Path) -> tuple[BaseAlgorithm, VecEnv]:
+    """The algorithm on ``stepped`` (monitored, rewards normalised when asked); and the wrapped env."""
+    import torch
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from train.policy import GoalFeatures
 
-    env: VecEnv = VecMonitor(adapter)
+    env: VecEnv = VecMonitor(stepped)
     if args.normalize_reward:
         env = VecNormalize(env, norm_obs=False, norm_reward=True, gamma=args.gamma)
     policy_kwargs: dict[str, Any] = {"net_arch": args.hidden, "activation_fn": torch.nn.Tanh}
     if args.goal_features:
         policy_kwargs["features_extractor_class"] = GoalFeatures
     lr = (lambda progress: args.learning_rate * progress) if args.anneal_lr else args.learning_rate
-    model = PPO(
+    model = algorithm_class(args.algo)(
         "MlpPolicy",
         env,
         learning_rate=lr,
@@ -239,6 +277,18 @@ def make_model(args: TrainSettings, adapter: ParkingVecEnv, out: Path) -> tuple[
     return model, env
 
 
+def run_prefix(algo: str) -> str:
+    """``--algo`` as a file-name prefix (checkpoints, TensorBoard runs): ``ppo``, ``maskable_ppo``."""
+    return algo.replace("-", "_")
+
+
+def controller_class(algo: str) -> type[PPOController]:
+    """The evaluator's controller for models of ``--algo``."""
+    from train.policy import MaskablePPOController, PPOController
+
+    return MaskablePPOController if algo == "maskable-ppo" else PPOController
+
+
 def make_callbacks(
     args: TrainSettings, scenario: Scenario, adapter: ParkingVecEnv, out: Path
 ) -> tuple[list[BaseCallback], SharedEvaluation]:
@@ -249,12 +299,22 @@ def make_callbacks(
     from train.monitoring import EpisodeCharts, ProgressBar, SharedEvaluation
 
     held_out = held_out_scenarios(args.eval_random, n_robots=scenario.n_robots) if args.eval_random else []
-    evaluation = SharedEvaluation(scenario, args.eval_every, args.eval_episodes, args.eval_max_steps, held_out)
+    evaluation = SharedEvaluation(
+        scenario,
+        args.eval_every,
+        args.eval_episodes,
+        args.eval_max_steps,
+        held_out,
+        controller=controller_class(args.algo),
+        shield=args.shield,
+    )
     callbacks: list[BaseCallback] = [EpisodeCharts(), evaluation]
     if args.checkpoint_every:
         per_call = adapter.num_envs
         callbacks.append(
-            CheckpointCallback(max(args.checkpoint_every // per_call, 1), str(out / "checkpoints"), name_prefix="ppo")
+            CheckpointCallback(
+                max(args.checkpoint_every // per_call, 1), str(out / "checkpoints"), name_prefix=run_prefix(args.algo)
+            )
         )
     if args.progress:
         # SB3 runs whole rollouts of n_steps calls, each num_envs robot-steps.
@@ -299,8 +359,8 @@ def train(args: TrainSettings) -> dict[str, Any]:
     from train.monitoring import plot_learning_curve
 
     scenario = training_scenario(args)
-    adapter = make_env(args, scenario)
-    model, env = make_model(args, adapter, Path(args.out))
+    adapter, stepped = make_env(args, scenario)
+    model, env = make_model(args, adapter, stepped, Path(args.out))
     callbacks, evaluation = make_callbacks(args, scenario, adapter, Path(args.out))
     out, created = _output_dir(args.out)
     start = time.perf_counter()
@@ -308,7 +368,7 @@ def train(args: TrainSettings) -> dict[str, Any]:
         model.learn(
             total_timesteps=args.timesteps,
             callback=CallbackList(callbacks),
-            tb_log_name=f"ppo_{scenario.name.split(':')[0]}_seed{args.seed}",
+            tb_log_name=f"{run_prefix(args.algo)}_{scenario.name.split(':')[0]}_seed{args.seed}",
         )
     except BaseException:
         if created is not None and not any(p.is_file() for p in created.rglob("*")):
@@ -330,7 +390,8 @@ def train(args: TrainSettings) -> dict[str, Any]:
         "final_evaluation": final,
     }
     (out / "settings.json").write_text(json.dumps(record, indent=2) + "\n")
-    title = f"PPO on {scenario.name}, seed {args.seed}"
+    algorithm = ("MaskablePPO" if args.algo == "maskable-ppo" else "PPO") + (" + shield" if args.shield else "")
+    title = f"{algorithm} on {scenario.name}, seed {args.seed}"
     plot_learning_curve(out / "tb", out / "learning_curve.png", title, scenario.name, len(evaluation.held_out))
     env.close()
     return record
