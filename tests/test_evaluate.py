@@ -135,9 +135,9 @@ def test_swarm_eval_reports_bad_input_clearly(capsys):
     with pytest.raises(SystemExit) as stop:
         swarm_eval(["--controller", "greedy", "--horizon", "5"])
     assert stop.value.code == 2
-    assert "'greedy' has no setting 'horizon' (it is a setting of nominal, robust, stochastic, tube)" in (
-        capsys.readouterr().err
-    )
+    err = capsys.readouterr().err
+    assert "--horizon: 'greedy' has no setting 'horizon' (it is a setting of " in err
+    assert "nominal, robust, stochastic, tube" in err
     assert swarm_eval(["--controller", "greedy", "--scenario", "nowhere"]) == 2
     assert swarm_eval(["--controller", "greedy", "--magnitude", "-1", "--disturbance", "additive"]) == 2
     assert "disturbance.magnitude" in capsys.readouterr().err
@@ -180,7 +180,8 @@ def test_swarm_eval_console_script_runs_as_a_user_would(tmp_path):
 def test_controller_lists_expand_all_once_in_order():
     from swarm_env.evaluation.cli import _controller_names
 
-    ours = ["greedy", "nominal", "random", "robust", "stochastic", "tube"]  # ppo takes an argument: not in all
+    # every registered controller that takes no argument (ppo:PATH and the other loaders are not in 'all')
+    ours = ["cbf", "distributed", "greedy", "nominal", "random", "robust", "stochastic", "tube"]
     assert _controller_names("all") == ours
     assert _controller_names("tube,all,ppo:run/model.zip") == ["tube"] + ours[:-1] + ["ppo:run/model.zip"]
     with pytest.raises(ValueError, match="controller"):

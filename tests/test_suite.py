@@ -6,7 +6,7 @@ import pytest
 
 from swarm_env import builtin_scenarios, load_scenario
 from swarm_env.evaluation.cli import main as swarm_eval
-from swarm_env.evaluation.registry import controller_names
+from swarm_env.evaluation.registry import controller_class, controller_names
 
 SUITE = [*builtin_scenarios(), "random:N=4,obstacles=2,seed=3"]
 
@@ -20,7 +20,7 @@ def test_the_suite_has_what_issue_5_asks_for():
         assert load_scenario(name).description, f"{name} has no description"
 
 
-@pytest.mark.parametrize("controller", [n for n in controller_names() if n != "ppo"])
+@pytest.mark.parametrize("controller", [n for n in controller_names() if controller_class(n).argument is None])
 @pytest.mark.parametrize("scenario", SUITE)
 def test_every_controller_runs_on_every_scenario(tmp_path, scenario, controller):
     out = tmp_path / "run.json"
