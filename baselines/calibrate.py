@@ -71,6 +71,8 @@ class CalibrationSettings:
     """Seed of the Monte Carlo samples."""
     json: str | None = None
     """Write the swarm-calibrate/1 JSON here."""
+    plot: str | None = None
+    """Draw the measured violation probabilities against epsilon here (PNG)."""
 
     def __post_init__(self) -> None:
         for eps in self.epsilon:
@@ -287,7 +289,7 @@ def calibrate(settings: CalibrationSettings) -> dict[str, Any]:
         "schema": SCHEMA,
         "scenario": scenario.name,
         "disturbance": {"kind": d.kind, "distribution": d.distribution, "magnitude": d.magnitude},
-        "settings": {k: v for k, v in asdict(settings).items() if k != "json"},
+        "settings": {k: v for k, v in asdict(settings).items() if k not in ("json", "plot")},
         "results": [calibrate_epsilon(settings, scenario, eps) for eps in settings.epsilon],
     }
 
@@ -310,6 +312,36 @@ def format_report(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def plot_report(report: dict[str, Any], path: str | Path) -> Path:
+    """Measured violation probabilities against ``epsilon``: the largest over all constraints, the mean
+    over active ones, and the Gaussian model's value for those, beside the design line ``P = epsilon``."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    results = report["results"]
+    eps = [r["epsilon"] for r in results]
+    fig = Figure(figsize=(5.2, 4.2), dpi=120)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    ax.plot([0, max(eps)], [0, max(eps)], color="black", lw=0.8, label="design bound P = epsilon")
+    ax.plot(eps, [r["max_violation_probability"] for r in results], "o-", label="largest, all constraints")
+    active = [(r["epsilon"], r["active_mean_violation_probability"], r["active_gaussian_model_probability"])
+              for r in results if r["active_constraints"]]  # fmt: skip
+    if active:
+        e, measured, model = zip(*active, strict=True)
+        ax.plot(e, measured, "s--", label="mean over active constraints")
+        ax.plot(e, model, "x:", color="gray", label="Gaussian model, same constraints")
+    ax.set_xlabel("epsilon")
+    ax.set_ylabel("violation probability (Monte Carlo)")
+    ax.set_title(f"{report['scenario']}, {results[0]['quantile']} tightening, {results[0]['samples']} samples / state")
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    return Path(path)
+
+
 def _f(x: float | None) -> str:
     return "—" if x is None else f"{x:.4f}"
 
@@ -327,6 +359,8 @@ def main(argv: list[str] | None = None) -> int:
     if settings.json:
         Path(settings.json).parent.mkdir(parents=True, exist_ok=True)
         Path(settings.json).write_text(json.dumps(report, indent=2) + "\n")
+    if settings.plot:
+        plot_report(report, settings.plot)
     print(format_report(report))
     return 0
 

@@ -59,7 +59,8 @@ def test_constraint_faces_reproduce_the_plan_numbers():
 def test_command_writes_the_schema(tmp_path, capsys):
     out = tmp_path / "cal.json"
     args = ["--epsilon", "0.2", "--samples", "200", "--states", "5", "--episodes", "1", "--max-steps", "60"]
-    assert main([*args, "--json", str(out)]) == 0
+    assert main([*args, "--json", str(out), "--plot", str(tmp_path / "cal.png")]) == 0
+    assert (tmp_path / "cal.png").stat().st_size > 10_000
     report = json.loads(out.read_text())
     assert report["schema"] == "swarm-calibrate/1" and report["disturbance"]["distribution"] == "gaussian"
     (r,) = report["results"]
