@@ -12,8 +12,9 @@ if [ ! -x .bench/bin/python ]; then
   .bench/bin/pip install -q torch==2.13.0
 fi
 # Every run: a .bench made before the pins gets the pinned peers (a no-op when it has them).
-.bench/bin/pip install -q -e '.[bench,rl]'
-for script in env_throughput batched_throughput memory mpc_solve_time tube_solve_time train_throughput; do
+.bench/bin/pip install -q -e '.[bench,rl,torchrl]'
+for script in env_throughput batched_throughput torchrl_throughput memory mpc_solve_time tube_solve_time \
+  train_throughput sweep_throughput; do
   echo "== benchmarks/${script}.py"
   .bench/bin/python "benchmarks/${script}.py"
 done
