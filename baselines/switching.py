@@ -28,9 +28,13 @@ How the exact joint optimum is found (the integer program is solved, not approxi
    candidate lists of its coupled neighbours in one vectorised pair check, and the bound is
    the partial cost plus the cheapest surviving candidate of every robot still to assign.
    Nodes are expanded in increasing cost, so a node whose bound reaches the incumbent ends
-   its whole level. A MILP (one-hot selection, big-M face binaries, cvxpy + HiGHS) solves the
-   same program; it is kept in ``benchmarks/mpc_solve_time.py`` as the peer, being two to
-   three orders of magnitude slower per step.
+   its whole level. Robots are ordered most coupled first, then widest cost spread first: a
+   robot whose sequences all cost about the same (one nearly parked) prunes nothing as an
+   early level. The last two levels are searched a block of candidates at a time, each block
+   one vectorised pair check over the other robot's candidates cheap enough to beat the
+   incumbent; pair-table rows are computed once per step. A MILP (one-hot selection, big-M
+   face binaries, cvxpy + HiGHS, :mod:`baselines.milp`, ``solver = "milp"``) solves the same
+   program, two to three orders of magnitude slower per step.
 
 Pair convention: the pair constraint of robots ``i, j`` at step ``k`` asks ``p_i(k)`` to be
 outside the ``n``-gon around ``p_j(k)`` **and** ``p_j(k)`` outside the ``n``-gon around
@@ -83,6 +87,10 @@ ROBUST_COSTS = ("worst_case", "nominal")
 SOLVERS = ("enumeration", "milp")
 #: Slack of the pruning bounds (m), far above rounding and far below any geometry.
 _PRUNE_TOL = 1e-9
+#: Pair-table rows checked per vectorised call (bounds the temporaries to a few MB).
+_ROW_BATCH = 64
+#: Candidates of the second-to-last robot of a group search expanded per vectorised block.
+_BLOCK = 16
 
 
 @dataclass(frozen=True)
@@ -503,11 +511,16 @@ class _GroupSearch:
         for a, b in edges:
             neighbours[a].add(b)
             neighbours[b].add(a)
-        # Most constrained first: its pair checks prune the largest candidate lists early.
-        self.order = sorted(group, key=lambda r: (-len(neighbours[r]), r))
+        # Most constrained first: its pair checks prune the largest candidate lists early. Among
+        # equals, the widest spread of costs first: the bound cuts its list soonest, while a robot
+        # whose sequences all cost about the same (one nearly parked) is best left to the last two
+        # levels, which are searched a block at a time.
+        spread = {r: float(np.ptp(costs[r, feasible[r]])) if feasible[r].any() else 0.0 for r in group}
+        self.order = sorted(group, key=lambda r: (-len(neighbours[r]), -spread[r], r))
         self.later = [[q for q in self.order[k + 1 :] if q in neighbours[r]] for k, r in enumerate(self.order)]
         self.cand, self.sorted_cost, self.sorted_pos, self.sorted_unc = {}, {}, {}, {}
         self.sorted_proj: dict[int, np.ndarray] = {}
+        self.sorted_xy: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         for r in group:
             idx = np.flatnonzero(feasible[r])
             idx = idx[np.argsort(costs[r, idx], kind="stable")]
@@ -515,7 +528,9 @@ class _GroupSearch:
             self.sorted_pos[r], self.sorted_unc[r] = positions[r, idx], engine.uncertainty[idx]
             # Face projections h_f . p once per candidate: a pair check is then a subtraction and a max.
             self.sorted_proj[r] = self.sorted_pos[r] @ engine._normals.T  # (S_r, N_p, n)
-        self._rows: dict[tuple[int, int, int], np.ndarray] = {}
+            self.sorted_xy[r] = (self.sorted_pos[r][..., 0].copy(), self.sorted_pos[r][..., 1].copy())
+        # (r, q) -> (pair table over the sorted candidates, which of its rows are computed)
+        self._tables: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         self.best_cost = math.inf
         self.best: dict[int, int] = {}
         self.nodes = 0
@@ -523,15 +538,29 @@ class _GroupSearch:
 
     def row(self, r: int, pos: int, q: int) -> np.ndarray:
         """Which candidates of ``q`` are pair-feasible with candidate ``pos`` of ``r``."""
-        key = (r, pos, q)
-        hit = self._rows.get(key)
-        if hit is None:
-            hit = self._pair_row(r, pos, q)
-            self._rows[key] = hit
-        return hit
+        return self.rows(r, np.array([pos]), q, len(self.cand[q]))[0]
 
-    def _pair_row(self, r: int, pos: int, q: int) -> np.ndarray:
-        """The pair constraint of eq. (10) between candidate ``pos`` of ``r`` and every candidate of ``q``.
+    def rows(self, r: int, pos: np.ndarray, q: int, width: int) -> np.ndarray:
+        """:meth:`row` for several candidates ``pos`` of ``r``, over the ``width`` cheapest of ``q``: ``(A, width)``.
+
+        The pair table of ``(r, q)`` is filled lazily and kept for the step, each row as wide as
+        asked so far; the rows missing from one call go through one vectorised check (the
+        per-call overhead, not the arithmetic, is what a single row costs).
+        """
+        table = self._tables.get((r, q))
+        if table is None:
+            table = (np.zeros((len(self.cand[r]), len(self.cand[q])), dtype=bool), np.zeros(len(self.cand[r]), int))
+            self._tables[r, q] = table
+        values, done = table
+        missing = pos[done[pos] < width]
+        for start in range(0, len(missing), _ROW_BATCH):
+            chunk = missing[start : start + _ROW_BATCH]
+            values[chunk, :width] = self._pair_rows(r, chunk, q, width)
+            done[chunk] = width
+        return values[pos, :width]
+
+    def _pair_rows(self, r: int, pos: np.ndarray, q: int, width: int) -> np.ndarray:
+        """The pair constraint of eq. (10) between candidates ``pos`` of ``r`` and the ``width`` first of ``q``.
 
         The ``n``-gon lies between its inscribed disc (radius ``rho``) and its circumscribed one
         (``rho / cos(pi / n)``), so ``max_f h_f . d`` lies in ``[|d| cos(pi / n), |d|]`` for the
@@ -540,22 +569,26 @@ class _GroupSearch:
         shortcut: the result is the face test's.
         """
         engine = self.engine
-        offset = self.sorted_pos[q] - self.sorted_pos[r][pos]  # (S_q, N_p, 2)
-        distance = np.sqrt((offset**2).sum(axis=-1))  # (S_q, N_p)
+        xq, yq = self.sorted_xy[q]
+        xr, yr = self.sorted_xy[r]
+        dx = xq[None, :width] - xr[pos][:, None]  # (A, width, N_p)
+        dy = yq[None, :width] - yr[pos][:, None]
+        distance = np.sqrt(dx * dx + dy * dy)
         need = (
-            engine.margin.pair(self.sorted_unc[q], self.sorted_unc[r][pos])
+            engine.margin.pair(self.sorted_unc[q][None, :width], self.sorted_unc[r][pos][:, None])
             + engine._pair_rho
             + engine.pair_offset(q, r)
         )
+        need = np.broadcast_to(need, distance.shape)
         ok = distance * engine._cos_half >= need + _PRUNE_TOL
         band = ~ok & (distance >= need - _PRUNE_TOL)
         if band.any():
-            s_idx, k_idx = np.nonzero(band)
-            diff = self.sorted_proj[q][s_idx, k_idx] - self.sorted_proj[r][pos, k_idx]  # (B, n)
+            a_idx, s_idx, k_idx = np.nonzero(band)
+            diff = self.sorted_proj[q][s_idx, k_idx] - self.sorted_proj[r][pos[a_idx], k_idx]  # (B, n)
             margins = diff.max(axis=-1)
             if not engine._symmetric:
                 margins = np.minimum(margins, -diff.min(axis=-1))
-            ok[s_idx, k_idx] = margins >= need[s_idx, k_idx]
+            ok[a_idx, s_idx, k_idx] = margins >= need[a_idx, s_idx, k_idx]
         return ok.all(axis=-1)
 
     def run(self, deadline: float) -> tuple[np.ndarray | None, bool]:
@@ -585,6 +618,9 @@ class _GroupSearch:
         self, level: int, domains: dict[int, np.ndarray], first: dict[int, int], partial: float, chosen: dict[int, int]
     ) -> None:
         """Expand the candidates of robot ``order[level]`` in increasing cost."""
+        if level == len(self.order) - 2:
+            self._search_last_two(domains, first, partial, chosen)
+            return
         r = self.order[level]
         rest = self.order[level + 1 :]
         rest_bound = sum(float(self.sorted_cost[q][first[q]]) for q in rest)
@@ -608,6 +644,47 @@ class _GroupSearch:
                 self.best_cost, self.best = here, dict(chosen)
                 return
             self._search(level + 1, new_domains, new_first, here, chosen)
+
+    def _search_last_two(
+        self, domains: dict[int, np.ndarray], first: dict[int, int], partial: float, chosen: dict[int, int]
+    ) -> None:
+        """The last two levels, a block of candidates at a time: the incumbent of expanding them node by node.
+
+        Node by node, each candidate ``s`` of ``r`` (in increasing cost, while the bound is below the
+        incumbent) takes its cheapest compatible candidate ``t*(s)`` of ``q``, and the first ``s``
+        with the least ``(partial + c_r(s)) + c_q(t*(s))`` below the incumbent wins. Here a block of
+        ``s`` gets its pair rows in one call, over the candidates of ``q`` cheap enough to beat the
+        incumbent only (the rest cannot: costs are sorted), and the first argmin picks that same
+        ``s`` with the same sums; the incumbent then cuts the next block.
+        """
+        r, q = self.order[-2], self.order[-1]
+        c_r, c_q = self.sorted_cost[r], self.sorted_cost[q]
+        coupled = q in self.later[-2]
+        pos = np.flatnonzero(domains[r])
+        here = partial + c_r[pos]  # increasing, like c_r
+        for start in range(0, len(pos), _BLOCK):
+            block, h = pos[start : start + _BLOCK], here[start : start + _BLOCK]
+            bounded = h + float(c_q[first[q]]) < self.best_cost
+            if not bounded[0]:
+                return  # the later blocks cost more still
+            block, h = block[bounded], h[bounded]
+            self.nodes += len(block)
+            if time.perf_counter() > self._deadline:
+                raise _TimeLimit
+            # Candidates t of q with h[0] + c_q(t) >= incumbent cannot improve it for any s here.
+            slack = _PRUNE_TOL * (1.0 + abs(self.best_cost))
+            width = int(np.searchsorted(c_q, self.best_cost - h[0] + slack, side="right"))
+            if width == 0:
+                return  # no candidate of q is cheap enough, for this block or any later one
+            survivors = np.broadcast_to(domains[q][:width], (len(block), width))
+            if coupled:
+                survivors = survivors & self.rows(r, block, q, width)  # (A, width)
+            pick = survivors.argmax(axis=1)
+            total = np.where(survivors[np.arange(len(block)), pick], h + c_q[pick], np.inf)
+            best = int(np.argmin(total))
+            if total[best] < self.best_cost:
+                chosen[r], chosen[q] = int(block[best]), int(pick[best])
+                self.best_cost, self.best = float(total[best]), dict(chosen)
 
     def _forward_check(
         self, level: int, r: int, pos: int, domains: dict[int, np.ndarray], first: dict[int, int]

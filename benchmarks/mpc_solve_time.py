@@ -18,9 +18,9 @@ from __future__ import annotations
 import argparse
 import time
 
-import cvxpy as cp
 import numpy as np
 
+from baselines.milp import solve_joint
 from baselines.switching import NominalMPC, RobustMPC, StochasticMPC, SwitchingMPC
 from swarm_env.evaluation.runner import run_episode
 from swarm_env.scenario import Scenario, load_scenario, random_scenario
@@ -54,32 +54,6 @@ def brute_force(ctrl: SwitchingMPC, poses: np.ndarray) -> float:
             shape[i] = shape[j] = s
             total = np.where(ok.reshape(shape), total, np.inf)
     return float(total.min())
-
-
-def milp(ctrl: SwitchingMPC, poses: np.ndarray) -> float:
-    """The same integer program as a MILP (nominal or robust margins), solved by HiGHS."""
-    positions = ctrl.predict(poses)
-    feasible = ctrl.obstacle_feasible(poses, positions)
-    costs = ctrl.sequence_costs(positions)
-    n, s, n_p, _ = positions.shape
-    x = [cp.Variable(s, boolean=True) for _ in range(n)]
-    cons = [cp.sum(xi) == 1 for xi in x] + [
-        x[i][np.flatnonzero(~feasible[i])] == 0 for i in range(n) if (~feasible[i]).any()
-    ]
-    normals = ctrl._normals
-    radius = ctrl.uncertainty  # R_t (robust) or zeros (nominal)
-    big = 10.0
-    for i, j in ctrl.coupled_pairs(positions, feasible):
-        z = cp.Variable((n_p, len(normals)), boolean=True)
-        cons.append(cp.sum(z, axis=1) >= 1)
-        for f, h in enumerate(normals):
-            hi = positions[i] @ h  # (S, N_p)
-            hj = positions[j] @ h
-            lhs = hi.T @ x[i] - hj.T @ x[j] - radius.T @ x[i] - radius.T @ x[j]
-            cons.append(lhs >= 2 * ctrl.scenario.robot.radius - big * (1 - z[:, f]))
-    problem = cp.Problem(cp.Minimize(sum(costs[i] @ x[i] for i in range(n))), cons)
-    problem.solve(solver=cp.HIGHS)
-    return float(problem.value)
 
 
 def _time(fn, *args) -> tuple[float, float]:
@@ -140,9 +114,8 @@ def main() -> None:
     cases = [(3, 2), (6, 3), (12, 4), (24, 6)]
     for n, k in cases:
         times, hits, samples = [], 0, []
-        arena = 4.0 * max(1.0, np.sqrt(n / 6))
         for seed in range(args.seeds):
-            sc = random_scenario(n, k, seed=seed, arena_size=float(arena))
+            sc = random_scenario(n, k, seed=seed)  # the default arena grows with N: 8 m at N = 24
             ctrl = NominalMPC(sc)
             t, states = closed_loop(ctrl, sc, args.steps, seed)
             times += t
@@ -158,7 +131,7 @@ def main() -> None:
                 bf_t.append(t_b)
                 agree &= abs(value - plan.cost) <= 1e-9 or not np.isfinite(plan.cost)
             if n <= 6:
-                t_m, value = _time(milp, ctrl, p)
+                t_m, value = _time(solve_joint, ctrl, p)
                 milp_t.append(t_m)
                 agree &= abs(value - plan.cost) <= 1e-6 * max(1.0, abs(plan.cost))
         bf = f"{np.median(bf_t):.0f} ms" if bf_t else "n/a (256^N joint)"
