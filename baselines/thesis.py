@@ -265,11 +265,13 @@ def _write_experiment(
     controller = make_controller(exp.controller, scenario, **exp.settings)
     results = []
     for suffix, group in (("", "thesis"), ("_layouts", None)):
-        records = [lines[t.key] for t in tasks if (t.group == "thesis") == (group == "thesis")]
-        if not records:
+        chosen = [t for t in tasks if (t.group == "thesis") == (group == "thesis")]
+        if not chosen:
             continue
+        # the group comes from the task: a line resumed from a run with more layouts keeps its old label
+        records = [{**lines[t.key], "group": t.group} for t in chosen]
         result = build_result(
-            controller.name, records[0]["group"], describe_disturbance(scenario), controller.settings_dict, records
+            controller.name, chosen[0].group, describe_disturbance(scenario), controller.settings_dict, records
         )
         result["experiment"] = {
             "figure": exp.figure,
@@ -360,6 +362,11 @@ def _report(rows: list[tuple[Experiment, Scenario, list[dict[str, Any]]]], conte
         "interval. 'At cap': episodes that ended at the step limit without every robot parked. 'Solver limit "
         "steps': control steps where the branch-and-bound hit its time budget and returned its best plan so far. "
         "Final distances are those of the first episode; clearances are minima over the episodes.",
+        "",
+        "Solve times are wall-clock on the shared machine. The switching MPCs' branch-and-bound has a 50 ms "
+        "wall-clock budget per step (`time_limit`); where it was hit ('solver limit steps') the plan was the best "
+        "found so far, so on a loaded machine those steps, and the episodes they are in, can differ from an idle "
+        "run. Every other step is the exact optimum and bit-reproducible.",
         "",
         capped,
         "",

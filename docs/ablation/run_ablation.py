@@ -16,6 +16,7 @@ and ``OUT/ablation.png`` from the lines alone.
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -157,7 +158,7 @@ def _figure(path: Path, counts: dict[tuple[str, str], dict[str, int]]) -> None:
                 ax.errorbar(
                     p,
                     y + offset,
-                    xerr=[[p - lo], [hi - p]],
+                    xerr=[[max(p - lo, 0.0)], [max(hi - p, 0.0)]],
                     fmt="o",
                     color=colour,
                     capsize=3,
@@ -183,6 +184,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--configs", default=",".join(BY_KEY), help="comma-separated config keys, run in that order")
     parser.add_argument("--workers", type=int, help="processes (default: every core)")
     parser.add_argument("--report-only", action="store_true", help="rewrite the report from episodes.jsonl only")
+    parser.add_argument(
+        "--reuse",
+        type=Path,
+        help="another results file (e.g. swarm-thesis's episodes.jsonl) whose lines of the same tasks are taken as run",
+    )
     args = parser.parse_args(argv)
     keys = [k for k in args.configs.split(",") if k]
     unknown = [k for k in keys if k not in BY_KEY]
@@ -199,6 +205,8 @@ def main(argv: list[str] | None = None) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
         for key in keys:
             tasks = tasks_for(BY_KEY[key], args.seeds, args.layouts)
+            if args.reuse is not None:
+                _reuse(args.reuse, results, tasks)
             todo = len(tasks) - len({line["key"] for line in read_lines(results)} & {t.key for t in tasks})
             t0 = time.perf_counter()
             run_sweep(tasks, workers=args.workers, results=results, resume=True)
@@ -210,6 +218,17 @@ def main(argv: list[str] | None = None) -> int:
     (args.out / "ablation.md").write_text(_header(lines) + table)
     print(table)
     return 0
+
+
+def _reuse(source: Path, results: Path, tasks: list[EpisodeTask]) -> None:
+    """Append to ``results`` the lines of ``source`` for ``tasks`` it lacks: same key, same episode, any run."""
+    have = {line["key"] for line in read_lines(results)}
+    wanted = {t.key for t in tasks} - have
+    with results.open("a") as handle:
+        for line in read_lines(source):
+            if line["key"] in wanted:
+                handle.write(json.dumps(line) + "\n")
+                wanted.discard(line["key"])
 
 
 def _header(lines: list[dict[str, Any]]) -> str:
