@@ -34,6 +34,41 @@ def test_96_robots_without_collision_under_the_time_budget():
     assert np.percentile(ctrl.stats.solve_times_ms, 95) < 100.0
 
 
+@pytest.mark.slow
+def test_96_robots_on_the_generators_default_arena_without_collision():
+    # The name as it stands: the default arena grows with the team (16 m for 96 robots).
+    sc = load_scenario("random:N=96,obstacles=8,seed=7")
+    episode = run_episode(DistributedMPC(sc), sc, 0, max_steps=200)
+    assert episode.record["collisions"] == 0
+
+
+def test_each_robot_takes_the_cheapest_sequence_that_keeps_its_constraints():
+    # The chunked search against the full table: argmin of the cost over every sequence that is
+    # obstacle-feasible and pair-feasible against every neighbour's plan (row 0 if none is).
+    sc = load_scenario("random:N=24,obstacles=2,seed=11")
+    ctrl = DistributedMPC(sc)
+    engine, poses = ctrl.engine, sc.starts.copy()
+    poses[1::2, :2] = poses[0::2, :2] + [0.13, 0.0]  # pairs 0.13 m apart: outside the 0.119 m n-gon, but crowded
+    rng = np.random.default_rng(0)
+    positions = engine.predict(poses)
+    costs, feasible = engine.sequence_costs(positions), engine.obstacle_feasible(poses, positions)
+    plans = engine.sequences[rng.integers(len(engine.sequences), size=len(poses))]
+    plan_positions = positions[
+        np.arange(len(poses)), [int(np.flatnonzero((engine.sequences == p).all(1))[0]) for p in plans]
+    ]
+    checked = 0
+    for i in range(len(poses)):
+        others = np.flatnonzero(np.arange(len(poses)) != i)
+        unc = engine.propagation.propagate(plans[others])
+        ok = feasible[i] & engine.pair_feasible(
+            positions[i][:, None], engine.uncertainty[:, None], plan_positions[others][None], unc[None]
+        ).all(axis=1)
+        expected = int(np.argmin(np.where(ok, costs[i], np.inf))) if ok.any() else 0
+        assert ctrl._solve_one(i, others, positions, costs, feasible, plans, plan_positions) == expected
+        checked += bool(ok.any()) and not ok[np.argmin(np.where(feasible[i], costs[i], np.inf))]
+    assert checked > 0  # some robot's cheapest sequence was ruled out by a neighbour
+
+
 @pytest.mark.parametrize("settings,field", [({"rounds": "gauss"}, "rounds"), ({"strategy": "tube"}, "strategy")])
 def test_bad_settings_name_the_field(settings, field):
     with pytest.raises(ValueError, match=field):

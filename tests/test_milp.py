@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
+from pathlib import Path
 
 import cvxpy as cp
 import numpy as np
@@ -83,3 +85,17 @@ def test_highs_prints_nothing():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert "HiGHS" not in out.stdout + out.stderr
+
+
+def test_the_solve_time_benchmark_uses_this_milp():
+    # benchmarks/mpc_solve_time.py keeps no MILP of its own: its peer is solve_joint, and it
+    # agrees with the engine on a coupled state.
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "mpc_solve_time.py"
+    spec = importlib.util.spec_from_file_location("mpc_solve_time", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    assert bench.solve_joint is solve_joint
+    assert not hasattr(bench, "milp") and not hasattr(bench, "cp")
+    engine = NominalMPC(CROWDED, time_limit=10.0)
+    poses = _coupled_states(engine, 1)[0]
+    assert bench.solve_joint(engine, poses) == pytest.approx(engine.plan(poses).cost, rel=1e-9, abs=1e-9)

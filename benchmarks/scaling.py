@@ -1,0 +1,216 @@
+"""Teams of 12, 24, 48 and 96 robots (issue 14, SPEC 12): the centralised nominal MPC, ``distributed``, ``cbf``.
+
+Layouts: ``random:N=<N>,obstacles=<N/6>,seed=0..19``, the generator's default arena (16 m at
+``N = 96``, six robots per 16 square metres at every size), one episode per layout through the
+shared sweep runner (``swarm_env.evaluation.sweep``), no disturbance. Every episode is capped
+(:data:`PLAN`): success means every robot parked within the cap, and the table also gives the
+robots parked at the end. The centralised engine at ``N = 48, 96`` takes 50-200 ms per step, so
+it runs fewer layouts for fewer steps: its rows are flagged and measure the step time, not the
+outcome. Step times are per team step (``Controller.act``), pooled over every step of every
+episode; the p95 budget is ``T = 100 ms``.
+
+Run (resumable, one JSON line per episode appended to ``--results``)::
+
+    python benchmarks/scaling.py [--controllers distributed,cbf,nominal] [--workers 2]
+    python benchmarks/scaling.py --report-only   # table and plot from the lines already there
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from swarm_env.evaluation.registry import make_controller  # noqa: E402
+from swarm_env.evaluation.report import summarize  # noqa: E402
+from swarm_env.evaluation.runner import run_episode  # noqa: E402
+from swarm_env.evaluation.sweep import grid, read_lines, run_sweep  # noqa: E402
+from swarm_env.scenario import load_scenario  # noqa: E402
+
+SIZES = (12, 24, 48, 96)
+CONTROLLERS = ("nominal", "distributed", "cbf")
+BUDGET_MS = 100.0
+OUT = Path(__file__).resolve().parent.parent / "docs" / "scaling"
+#: (controller, N) -> (layouts, step cap); the default is :data:`DEFAULT_RUN`.
+PLAN: dict[tuple[str, int], tuple[int, int]] = {("nominal", 48): (5, 200), ("nominal", 96): (3, 100)}
+DEFAULT_RUN = (20, 600)
+HEADER = """# Teams of 12 to 96 robots
+
+Written by `benchmarks/scaling.py` from the sweep lines in this folder (SPEC 12, issue 14).
+Layouts `random:N=<N>,obstacles=<N/6>,seed=0..19` (default arena, 16 m at N = 96), no
+disturbance, one episode per layout, **each episode capped** at the step cap below (success:
+every robot parked within it; *robots parked*: the mean share parked at the end). Step times
+are wall-clock per team step (`Controller.act`) over every step of every episode, on 2 shared
+cores; the last column is one layout's p95 CPU time (`time.process_time`) and wall time for the
+first 150 steps, measured apart: the gap between them is the load of the machine.
+
+"""
+
+
+def scenario_names(n: int, layouts: int) -> list[str]:
+    """The generated layouts of a team of ``n``: one obstacle per six robots, seeds ``0..layouts-1``."""
+    return [f"random:N={n},obstacles={n // 6},seed={seed}" for seed in range(layouts)]
+
+
+def run(controllers: list[str], workers: int, results: Path) -> None:
+    """Run every (controller, size) cell of the plan not yet in ``results``, smallest teams first."""
+    for n in SIZES:
+        for name in controllers:
+            layouts, cap = PLAN.get((name, n), DEFAULT_RUN)
+            tasks = grid([name], [(f"N={n}", scenario_names(n, layouts))], [0], lambda _c: {}, {}, cap)
+            print(f"{name} N={n}: {layouts} layouts x {cap} steps", flush=True)
+            run_sweep(tasks, workers=workers, results=results, resume=True, show_progress=False)
+
+
+def cpu_check(controllers: list[str], steps: int, path: Path) -> None:
+    """CPU time per team step (``time.process_time``) on layout 0 of every size, into ``path``.
+
+    The sweep's step times are wall-clock, and the machine they ran on is shared: this says how
+    much of a step is the controller's own work.
+    """
+    found = _read_cpu(path)
+    for n in SIZES:
+        for name in controllers:
+            cap = min(steps, PLAN.get((name, n), DEFAULT_RUN)[1])
+            scenario = load_scenario(scenario_names(n, 1)[0])
+            controller = make_controller(name, scenario)
+            cpu: list[float] = []
+            plan = controller.plan
+
+            def timed(poses: np.ndarray, plan: Any = plan, cpu: list[float] = cpu) -> Any:
+                start = time.process_time()
+                out = plan(poses)
+                cpu.append(1e3 * (time.process_time() - start))
+                return out
+
+            controller.plan = timed
+            run_episode(controller, scenario, 0, max_steps=cap)
+            wall = controller.stats.solve_times_ms
+            found[f"{name}/{n}"] = {
+                "steps": len(cpu),
+                "cpu_p95": float(np.percentile(cpu, 95)),
+                "wall_p95": float(np.percentile(wall, 95)),
+            }
+            path.write_text(json.dumps(found, indent=1))
+            print(f"cpu check {name} N={n}: {found[f'{name}/{n}']}", flush=True)
+
+
+def _read_cpu(path: Path) -> dict[str, Any]:
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def rows(lines: list[dict[str, Any]], cpu: dict[str, Any]) -> list[dict[str, Any]]:
+    """One summary per (controller, N) from the sweep lines, with the plan's cap and the robots parked."""
+    tolerance = load_scenario("thesis").goal_tolerance
+    out = []
+    for name in CONTROLLERS:
+        for n in SIZES:
+            layouts, cap = PLAN.get((name, n), DEFAULT_RUN)
+            records = [r for r in lines if r["controller"] == name and r["group"] == f"N={n}" and r["max_steps"] == cap]
+            if not records:
+                continue
+            parked = np.mean([np.mean(np.asarray(r["final_distance"]) <= tolerance) for r in records])
+            summary = summarize(records)
+            out.append(
+                {"controller": name, "N": n, "cap": cap, "reduced": (name, n) in PLAN, **summary, "parked": parked}
+            )
+    return out
+
+
+def _pct(rate: float, interval: list[float], count: int, n: int) -> str:
+    return f"{100 * rate:.0f} % [{100 * interval[0]:.0f}, {100 * interval[1]:.0f}] ({count}/{n})"
+
+
+def table(summaries: list[dict[str, Any]]) -> str:
+    """The Markdown table of docs/scaling/scaling.md."""
+    head = (
+        "| controller | N | layouts | step cap | success [95 % CI] | collision [95 % CI] | robots parked | "
+        "median step (ms) | p95 step (ms) | max step (ms) | time-limit steps | p95 CPU / wall, layout 0 (ms) |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|\n"
+    )
+    body = []
+    for s in summaries:
+        n_ep = s["episodes"]
+        flag = " (fewer layouts and steps: step time only)" if s["reduced"] else ""
+        body.append(
+            f"| {s['controller']}{flag} | {s['N']} | {n_ep} | {s['cap']} | "
+            f"{_pct(s['success_rate'], s['success_ci95'], s['success_count'], n_ep)} | "
+            f"{_pct(s['collision_rate'], s['collision_ci95'], s['collision_count'], n_ep)} | "
+            f"{100 * s['parked']:.0f} % | {s['solve_time_ms_median']:.1f} | {s['solve_time_ms_p95']:.1f} | "
+            f"{s['solve_time_ms_max']:.0f} | {s['time_limit_steps']} | {_cpu(s)} |"
+        )
+    return head + "\n".join(body) + "\n"
+
+
+def _cpu(summary: dict[str, Any]) -> str:
+    if summary["cpu_p95"] is None:
+        return "not measured"
+    return f"{summary['cpu_p95']:.1f} / {summary['cpu_wall_p95']:.1f}"
+
+
+def plot(summaries: list[dict[str, Any]], path: Path) -> None:
+    """p95 step time and success rate against N, one line per controller (reduced cells hollow)."""
+    fig, (ax_t, ax_s) = plt.subplots(1, 2, figsize=(10, 4))
+    for name in CONTROLLERS:
+        cells = [s for s in summaries if s["controller"] == name]
+        if not cells:
+            continue
+        n = [s["N"] for s in cells]
+        (line,) = ax_t.plot(n, [s["solve_time_ms_p95"] for s in cells], "o-", label=name)
+        for s in cells:
+            if s["reduced"]:
+                ax_t.plot(s["N"], s["solve_time_ms_p95"], "o", mfc="white", color=line.get_color())
+        full = [s for s in cells if not s["reduced"]]
+        rate = np.array([s["success_rate"] for s in full])
+        ci = np.array([s["success_ci95"] for s in full]).reshape(-1, 2)
+        ax_s.errorbar(
+            [s["N"] for s in full], 100 * rate, yerr=100 * np.abs(ci.T - rate), fmt="o-", capsize=3, label=name
+        )
+    ax_t.axhline(BUDGET_MS, color="grey", ls="--", lw=1, label="T = 100 ms")
+    ax_t.set(xscale="log", yscale="log", xlabel="robots N", ylabel="p95 step time (ms)", xticks=SIZES)
+    ax_t.set_xticklabels([str(n) for n in SIZES])
+    ax_s.set(xscale="log", xlabel="robots N", ylabel="success within the cap (%)", xticks=SIZES, ylim=(-5, 105))
+    ax_s.set_xticklabels([str(n) for n in SIZES])
+    ax_t.legend(fontsize=8)
+    ax_s.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma list of controllers to run")
+    parser.add_argument("--workers", type=int, default=2, help="episodes in parallel")
+    parser.add_argument(
+        "--results", type=Path, default=None, help="sweep lines (resumable; default docs/scaling/<controllers>.jsonl)"
+    )
+    parser.add_argument("--report-only", action="store_true", help="only write the table and the plot")
+    parser.add_argument("--cpu-steps", type=int, default=150, help="steps of the CPU-time check (0: skip it)")
+    args = parser.parse_args()
+    controllers = [c for c in args.controllers.split(",") if c]
+    if not args.report_only:
+        # One file per invocation: concurrent invocations never append to the same file.
+        results = args.results or OUT / f"{'_'.join(controllers)}.jsonl"
+        run(controllers, args.workers, results)
+        if args.cpu_steps:
+            cpu_check(controllers, args.cpu_steps, OUT / "cpu.json")
+    lines = [line for path in sorted(OUT.glob("*.jsonl")) for line in read_lines(path)]
+    summaries = rows(lines, _read_cpu(OUT / "cpu.json"))
+    OUT.mkdir(parents=True, exist_ok=True)
+    text = table(summaries)
+    (OUT / "scaling.md").write_text(HEADER + text)
+    plot(summaries, OUT / "scaling.png")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
