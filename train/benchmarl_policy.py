@@ -173,7 +173,10 @@ class BenchMARLController(Controller):
         if self.settings.deterministic:
             motions = logits.argmax(dim=-1)
         else:
-            motions = torch.multinomial(torch.softmax(logits, dim=-1), 1, generator=self._generator)[:, 0]
+            # Inverse CDF on one uniform per robot: torch.multinomial with a generator costs ~10 ms a call here.
+            cdf = torch.softmax(logits, dim=-1).cumsum(dim=-1)
+            uniform = torch.rand(len(cdf), 1, generator=self._generator)
+            motions = (cdf < uniform).sum(dim=-1).clamp_max(cdf.shape[-1] - 1)
         cost = float(np.sum((np.asarray(poses)[:, :2] - self.scenario.goals) ** 2))
         return Plan(motions.numpy().astype(np.int64).reshape(-1, 1), cost, "feasible")
 
