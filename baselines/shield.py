@@ -135,6 +135,7 @@ class ShieldedController(Controller):
         self.name = f"{controller.name}+shield"
         self.engine = _ShieldEngine(controller.scenario, **settings)
         self.settings = self.engine.settings
+        self.shield_ms: list[float] = []  # the shield's own time per step of the episode
 
     @property
     def settings_dict(self) -> dict[str, Any]:
@@ -143,6 +144,7 @@ class ShieldedController(Controller):
     def reset(self) -> None:
         super().reset()
         self.inner.reset()
+        self.shield_ms = []
 
     def seed(self, seed: int) -> None:
         self.inner.seed(seed)
@@ -157,12 +159,8 @@ class ShieldedController(Controller):
         proposed = proposal.motions[:, 0]
         start = time.perf_counter()
         motions, status, search = self.engine.shield(poses, proposed, preference)
-        info = {
-            **proposal.info,
-            "overridden": motions != proposed,
-            "shield_ms": (time.perf_counter() - start) * 1e3,
-            "shield_status": status,
-        }
+        self.shield_ms.append((time.perf_counter() - start) * 1e3)
+        info = {**proposal.info, "overridden": motions != proposed, "shield_status": status}
         if status not in APPLIED_STATUSES:
             return Plan.fallback(len(poses), status=status, **info, **search)
         if not info["overridden"].any():
