@@ -14,7 +14,7 @@ fi
 # Every run: a .bench made before the pins gets the pinned peers (a no-op when it has them).
 .bench/bin/pip install -q -e '.[bench,rl,torchrl]'
 for script in env_throughput batched_throughput torchrl_throughput memory mpc_solve_time tube_solve_time \
-  train_throughput sweep_throughput; do
+  train_throughput sweep_throughput shield_overhead; do
   echo "== benchmarks/${script}.py"
   .bench/bin/python "benchmarks/${script}.py"
 done
