@@ -42,6 +42,8 @@ OUT = Path(__file__).resolve().parent.parent / "docs" / "scaling"
 #: (controller, N) -> (layouts, step cap); the default is :data:`DEFAULT_RUN`.
 PLAN: dict[tuple[str, int], tuple[int, int]] = {("nominal", 48): (5, 200), ("nominal", 96): (3, 100)}
 DEFAULT_RUN = (20, 600)
+#: Teams small enough to run to the scenario's own 1500 steps too: outcomes without the cap.
+LONG_SIZES, LONG_CAP = (12, 24), 1500
 HEADER = """# Teams of 12 to 96 robots
 
 Written by `benchmarks/scaling.py` from the sweep lines in this folder (SPEC 12, issue 14).
@@ -60,14 +62,20 @@ def scenario_names(n: int, layouts: int) -> list[str]:
     return [f"random:N={n},obstacles={n // 6},seed={seed}" for seed in range(layouts)]
 
 
+def cells() -> list[tuple[str, int, int, int]]:
+    """Every (controller, N, layouts, step cap) of the study, in running order."""
+    capped = [(name, n, *PLAN.get((name, n), DEFAULT_RUN)) for n in SIZES for name in CONTROLLERS]
+    return capped + [(name, n, DEFAULT_RUN[0], LONG_CAP) for n in LONG_SIZES for name in CONTROLLERS]
+
+
 def run(controllers: list[str], workers: int, results: Path) -> None:
-    """Run every (controller, size) cell of the plan not yet in ``results``, smallest teams first."""
-    for n in SIZES:
-        for name in controllers:
-            layouts, cap = PLAN.get((name, n), DEFAULT_RUN)
-            tasks = grid([name], [(f"N={n}", scenario_names(n, layouts))], [0], lambda _c: {}, {}, cap)
-            print(f"{name} N={n}: {layouts} layouts x {cap} steps", flush=True)
-            run_sweep(tasks, workers=workers, results=results, resume=True, show_progress=False)
+    """Run every cell of ``controllers`` not yet in ``results``, capped runs first, smallest teams first."""
+    for name, n, layouts, cap in cells():
+        if name not in controllers:
+            continue
+        tasks = grid([name], [(f"N={n}", scenario_names(n, layouts))], [0], lambda _c: {}, {}, cap)
+        print(f"{name} N={n}: {layouts} layouts x {cap} steps", flush=True)
+        run_sweep(tasks, workers=workers, results=results, resume=True, show_progress=False)
 
 
 def cpu_check(controllers: list[str], steps: int, path: Path) -> None:
@@ -111,17 +119,19 @@ def rows(lines: list[dict[str, Any]], cpu: dict[str, Any]) -> list[dict[str, Any
     """One summary per (controller, N) from the sweep lines, with the plan's cap and the robots parked."""
     tolerance = load_scenario("thesis").goal_tolerance
     out = []
-    for name in CONTROLLERS:
-        for n in SIZES:
-            layouts, cap = PLAN.get((name, n), DEFAULT_RUN)
-            records = [r for r in lines if r["controller"] == name and r["group"] == f"N={n}" and r["max_steps"] == cap]
-            if not records:
-                continue
-            parked = np.mean([np.mean(np.asarray(r["final_distance"]) <= tolerance) for r in records])
-            summary = summarize(records)
-            out.append(
-                {"controller": name, "N": n, "cap": cap, "reduced": (name, n) in PLAN, **summary, "parked": parked}
-            )
+    order = sorted(cells(), key=lambda c: (c[3] == LONG_CAP, CONTROLLERS.index(c[0]), c[1]))
+    for name, n, _layouts, cap in order:
+        records = [r for r in lines if r["controller"] == name and r["group"] == f"N={n}" and r["max_steps"] == cap]
+        if not records:
+            continue
+        parked = np.mean([np.mean(np.asarray(r["final_distance"]) <= tolerance) for r in records])
+        check = cpu.get(f"{name}/{n}", {}) if cap != LONG_CAP else {}
+        cell = {"controller": name, "N": n, "cap": cap, "reduced": (name, n) in PLAN and cap != LONG_CAP}
+        out.append(
+            cell
+            | summarize(records)
+            | {"parked": parked, "cpu_p95": check.get("cpu_p95"), "cpu_wall_p95": check.get("wall_p95")}
+        )
     return out
 
 
@@ -157,33 +167,49 @@ def _cpu(summary: dict[str, Any]) -> str:
 
 
 def plot(summaries: list[dict[str, Any]], path: Path) -> None:
-    """p95 step time and success rate against N, one line per controller (reduced cells hollow)."""
-    fig, (ax_t, ax_s) = plt.subplots(1, 2, figsize=(10, 4))
+    """Against N, one colour per controller: p95 step time (wall, and CPU dashed), success, robots parked."""
+    fig, (ax_t, ax_s, ax_p) = plt.subplots(1, 3, figsize=(14, 4))
     for name in CONTROLLERS:
-        cells = [s for s in summaries if s["controller"] == name]
-        if not cells:
+        capped = [s for s in summaries if s["controller"] == name and s["cap"] != LONG_CAP]
+        if not capped:
             continue
-        n = [s["N"] for s in cells]
-        (line,) = ax_t.plot(n, [s["solve_time_ms_p95"] for s in cells], "o-", label=name)
-        for s in cells:
+        n = [s["N"] for s in capped]
+        (line,) = ax_t.plot(n, [s["solve_time_ms_p95"] for s in capped], "o-", label=f"{name} (wall)")
+        colour = line.get_color()
+        cpu = [(s["N"], s["cpu_p95"]) for s in capped if s["cpu_p95"] is not None]
+        if cpu:
+            ax_t.plot(*zip(*cpu, strict=True), "x--", color=colour, label=f"{name} (CPU, layout 0)")
+        for s in capped:
             if s["reduced"]:
-                ax_t.plot(s["N"], s["solve_time_ms_p95"], "o", mfc="white", color=line.get_color())
-        full = [s for s in cells if not s["reduced"]]
-        rate = np.array([s["success_rate"] for s in full])
-        ci = np.array([s["success_ci95"] for s in full]).reshape(-1, 2)
-        ax_s.errorbar(
-            [s["N"] for s in full], 100 * rate, yerr=100 * np.abs(ci.T - rate), fmt="o-", capsize=3, label=name
-        )
+                ax_t.plot(s["N"], s["solve_time_ms_p95"], "o", mfc="white", color=colour)
+        full = [s for s in capped if not s["reduced"]]
+        for cells, marker, label in ((full, "o-", f"{name}, cap 600"), (_long(summaries, name), "s:", "cap 1500")):
+            if not cells:
+                continue
+            rate = np.array([s["success_rate"] for s in cells])
+            ci = np.array([s["success_ci95"] for s in cells]).reshape(-1, 2)
+            ax_s.errorbar(
+                [s["N"] for s in cells], 100 * rate, yerr=100 * np.abs(ci.T - rate), fmt=marker, capsize=3,
+                color=colour, label=label,
+            )  # fmt: skip
+        ax_p.plot([s["N"] for s in full], [100 * s["parked"] for s in full], "o-", color=colour, label=name)
     ax_t.axhline(BUDGET_MS, color="grey", ls="--", lw=1, label="T = 100 ms")
-    ax_t.set(xscale="log", yscale="log", xlabel="robots N", ylabel="p95 step time (ms)", xticks=SIZES)
-    ax_t.set_xticklabels([str(n) for n in SIZES])
-    ax_s.set(xscale="log", xlabel="robots N", ylabel="success within the cap (%)", xticks=SIZES, ylim=(-5, 105))
-    ax_s.set_xticklabels([str(n) for n in SIZES])
-    ax_t.legend(fontsize=8)
-    ax_s.legend(fontsize=8)
+    ax_t.set(yscale="log", ylabel="p95 step time (ms)")
+    ax_s.set(ylabel="success: all parked within the cap (%)", ylim=(-5, 105))
+    ax_p.set(ylabel="robots parked at step 600 (%)", ylim=(-5, 105))
+    for ax in (ax_t, ax_s, ax_p):
+        ax.set(xscale="log", xlabel="robots N", xticks=SIZES)
+        ax.set_xticklabels([str(n) for n in SIZES])
+        ax.minorticks_off()
+        ax.legend(fontsize=7)
+    ax_t.set_title("hollow: nominal, fewer layouts and steps", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _long(summaries: list[dict[str, Any]], name: str) -> list[dict[str, Any]]:
+    return [s for s in summaries if s["controller"] == name and s["cap"] == LONG_CAP]
 
 
 def main() -> None:
