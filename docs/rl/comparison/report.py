@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.evaluation.stats import format_rate, rates_differ
+from swarm_env.evaluation.stats import format_rate, rates_differ, wilson_interval
 from swarm_env.evaluation.sweep import read_lines
 
 HERE = Path(__file__).parent
@@ -101,6 +101,33 @@ def table(found: dict[tuple[str, str], list[dict[str, Any]]]) -> str:
     return "\n".join(rows)
 
 
+def _percent(k: int, n: int) -> str:
+    """``"96 [90, 98]"``: a rate and its Wilson interval, in percent."""
+    lo, hi = (100 * v for v in wilson_interval(k, n))
+    return f"{100 * k / n:.0f} [{lo:.0f}, {hi:.0f}]"
+
+
+def compact_table(found: dict[tuple[str, str], list[dict[str, Any]]]) -> str:
+    """The README's table: one row per controller, per condition ``success / collision % [Wilson], n, overrides``."""
+    rows = ["| controller | " + " | ".join(CONDITIONS.values()) + " |", "|---|" + "---|" * len(CONDITIONS)]
+    for name in ORDER:
+        cells_ = []
+        for condition in CONDITIONS:
+            lines = found.get((condition, name))
+            if (condition, name) in NOT_APPLICABLE:
+                cells_.append(NOT_APPLICABLE[condition, name])
+            elif not lines:
+                cells_.append("not run")
+            else:
+                s = summary(lines)
+                text = f"{_percent(s['success'], s['n'])} / {_percent(s['collided'], s['n'])}, n = {s['n']}"
+                if s["override_rate"] is not None:
+                    text += f", overrides {100 * s['override_rate']:.1f} %"
+                cells_.append(text)
+        rows.append(f"| {name} | " + " | ".join(cells_) + " |")
+    return "\n".join(rows)
+
+
 def differences(found: dict[tuple[str, str], list[dict[str, Any]]], pairs: list[tuple[str, str]]) -> str:
     """For each condition and pair of controllers: whether success and collision rates differ (``rates_differ``)."""
     out = []
@@ -137,7 +164,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=str(HERE / "COMPARISON.md"), help="markdown file to write")
     args = parser.parse_args(argv)
     found = cells()
-    text = table(found) + "\n\nRates compared with `rates_differ` (Wilson overlap or two-proportion test, 5 %):\n\n"
+    text = table(found) + "\n\nCompact (success / episodes with a collision, % [Wilson 95 %]):\n\n"
+    text += (
+        compact_table(found)
+        + "\n\nRates compared with `rates_differ` (Wilson overlap or two-proportion test, 5 %):\n\n"
+    )
     text += differences(found, PAIRS) + "\n"
     Path(args.out).write_text(text)
     print(text)
