@@ -4,6 +4,10 @@ Every robot builds its observation with the task's own code (:class:`swarm_env.t
 the observation of the env and of the batched simulator) and the shared policy maps the
 stacked ``(N, obs_dim)`` batch to one motion per robot. A reactive policy has no horizon:
 the plan is the first motion of each robot, ``modes`` ``(N, 1)``, like the tube and greedy.
+
+``maskable-ppo:PATH`` (:class:`MaskablePPOController`) loads an sb3-contrib MaskablePPO model and
+masks its motions with the env's action masks. Both expose ``probabilities(poses)``, the
+policy's ``(N, M)`` action distribution, which the safety shield uses to break ties.
 """
 
 from __future__ import annotations
