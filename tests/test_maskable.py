@@ -166,3 +166,17 @@ def test_shield_wrapper_needs_the_adapter_itself():
 
     with pytest.raises(ValueError, match="venv: expected the ParkingVecEnv adapter itself, got VecMonitor"):
         ShieldedVecEnv(VecMonitor(ParkingVecEnv("thesis", copies=1)))
+
+
+def test_train_settings_check_the_safety_flags():
+    from train.ppo import TrainSettings
+
+    with pytest.raises(ValueError, match="distribution"):
+        TrainSettings(out="x", distribution="uniform")
+    with pytest.raises(ValueError, match="algo"):
+        TrainSettings(out="x", algo="maskable")
+    settings = TrainSettings(out="x", algo="maskable-ppo", disturbance="multiplicative", distribution="gaussian")
+    from train.ppo import training_scenario
+
+    disturbance = training_scenario(settings).disturbance
+    assert (disturbance.kind, disturbance.distribution) == ("multiplicative", "gaussian")
