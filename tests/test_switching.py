@@ -179,7 +179,9 @@ CASES = list(range(60))
 @pytest.mark.parametrize("seed", CASES)
 def test_plan_is_the_brute_force_optimum(seed):
     n, horizon, faces, blocking, starts, goals, obstacles, magnitude = random_case(seed)
-    settings = {"horizon": horizon, "faces": faces, "blocking": blocking}
+    # exactness is a property of the search, not of the 50 ms wall-clock budget: a loaded
+    # machine must not turn it into a time_limit plan
+    settings = {"horizon": horizon, "faces": faces, "blocking": blocking, "time_limit": 30.0}
     bounded = {"kind": "multiplicative", "distribution": "bounded", "magnitude": magnitude}
     gaussian = {"kind": "multiplicative", "distribution": "gaussian", "magnitude": magnitude}
     sc_nom = _scenario(starts, goals, obstacles)
