@@ -23,7 +23,7 @@ scenario = load_scenario("thesis").with_overrides(
 )
 digest = hashlib.sha256()
 for seed in (0, 7):
-    episode = run_episode(make_controller("stochastic", scenario), scenario, seed=seed)
+    episode = run_episode(make_controller("stochastic", scenario, time_limit=30.0), scenario, seed=seed)
     digest.update(episode.trajectory.tobytes())
 env = parallel_env("crowd", disturbance="additive", distribution="gaussian", magnitude=0.05, max_steps=50)
 rng = np.random.default_rng(3)

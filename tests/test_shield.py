@@ -95,8 +95,8 @@ def test_ties_follow_the_policy_probability():
 
 def test_the_nominal_mpc_episode_is_the_same_with_and_without_the_shield():
     scenario = load_scenario("thesis")
-    plain = run_episode(NominalMPC(scenario), scenario, seed=0)
-    shielded = run_episode(ShieldedController(NominalMPC(scenario)), scenario, seed=0)
+    plain = run_episode(NominalMPC(scenario, time_limit=30.0), scenario, seed=0)  # exact at every step, any load
+    shielded = run_episode(ShieldedController(NominalMPC(scenario, time_limit=30.0)), scenario, seed=0)
     np.testing.assert_array_equal(plain.trajectory, shielded.trajectory)
     assert shielded.record["overridden_robot_steps"] == 0 and plain.record["success"]
 
