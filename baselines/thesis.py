@@ -36,7 +36,7 @@ from swarm_env.scenario import Scenario, expand_scenarios, load_scenario
 #: switching MPC's ~1 ms), so 100 full-length ones alone take ~6 CPU-minutes on an idle core.
 TUBE_LAYOUTS = 20
 #: Longest episodes first, so the pool's last tasks are short and both workers finish together.
-_RUN_ORDER = ("tube", "robust", "stochastic", "nominal")
+_RUN_ORDER = ("tube", "robust", "stochastic", "distributed", "nominal", "cbf")
 #: The departures from the seed that every experiment shares (issue 11 item 7), named in thesis.md.
 DEPARTURES = (
     "**`a_1 := |v_1|`.** The seed uses `a_1` (the speed scale of `D_M = 0.4 T a_1` and of the tube's `D_p`) "
@@ -76,13 +76,14 @@ class Experiment:
     """One of the seed's simulations: controller, disturbance, and what the seed says happened."""
 
     key: str
-    figure: int
+    #: The seed's figure, or ``None`` for a baseline beyond the seed (its references [3], [5]).
+    figure: int | None
     controller: str
     disturbance: dict[str, Any]
     settings: dict[str, Any]
     seed_outcome: str
-    #: Does the seed say the robots reach their goals? (the claim we compare against)
-    seed_reaches_goals: bool
+    #: Does the seed say the robots reach their goals? (the claim we compare against; ``None``: no claim)
+    seed_reaches_goals: bool | None
     #: Where our formulation departs from the seed's, and why (empty: none).
     our_changes: str = ""
 
@@ -122,6 +123,27 @@ EXPERIMENTS = (
         True,
         "the geodesic carrot and the yielding rule, the face selection, offset relaxation and first-step "
         "clipping of the reference QP, and `D_p + D_d <= D_M` (see 'Departures from the seed').",
+    ),
+)
+#: Beyond the seed: the standard answers its references give, under the disturbance of its fig. 4.
+BEYOND = (
+    Experiment(
+        "cbf",
+        None,
+        "cbf",
+        {"disturbance": "multiplicative", "distribution": "bounded", "magnitude": 0.4},
+        {},
+        "not in the seed: barrier certificates, its ref. [5]",
+        None,
+    ),
+    Experiment(
+        "distributed",
+        None,
+        "distributed",
+        {"disturbance": "multiplicative", "distribution": "bounded", "magnitude": 0.4},
+        {"strategy": "robust"},
+        "not in the seed: distributed MPC, its ref. [3]",
+        None,
     ),
 )
 
@@ -171,6 +193,11 @@ def verdict(exp: Experiment, summary: dict[str, Any]) -> str:
     Collisions, where any, are added to the verdict.
     """
     lo, hi = summary["success_ci95"]
+    if exp.seed_reaches_goals is None:
+        text = "no claim to compare"
+        if summary["collision_count"]:
+            text += f"; collisions in {summary['collision_count']}/{summary['episodes']}"
+        return text
     if lo > 0.5:
         reached: bool | None = True
     elif hi < 0.5:
@@ -218,8 +245,9 @@ def run(
     if results.exists() and not resume:
         results.unlink()  # a fresh run replaces the whole folder's results; --resume keeps them
     started, load = time.perf_counter(), os.getloadavg()[0]
-    counts = {e.key: tube_layouts if e.controller == "tube" else layouts for e in EXPERIMENTS}
-    order = sorted(EXPERIMENTS, key=lambda e: _RUN_ORDER.index(e.controller))
+    experiments = EXPERIMENTS + BEYOND
+    counts = {e.key: tube_layouts if e.controller == "tube" else layouts for e in experiments}
+    order = sorted(experiments, key=lambda e: _RUN_ORDER.index(e.controller))
     tasks = [t for e in order for t in experiment_tasks(e, seeds, counts[e.key], max_steps)]
     before = len({line["key"] for line in read_lines(results)} & {t.key for t in tasks})
     progress = False if quiet else None
@@ -228,7 +256,7 @@ def run(
     sweep_seconds = time.perf_counter() - started
     rows = [
         _write_experiment(out, e, experiment_tasks(e, seeds, counts[e.key], max_steps), lines, animate)
-        for e in EXPERIMENTS
+        for e in experiments
     ]
     log = out / "runs.jsonl"  # one line per invocation, so a resumed run still says how long each part took
     if not resume and log.exists():
@@ -283,7 +311,7 @@ def _write_experiment(
         results.append(result)
     # the figure reruns seed 0 here: the same task gives the same bits in any process
     episode = run_episode(controller, scenario, 0, max_steps=tasks[0].max_steps)
-    title = f"Fig. {exp.figure}: {exp.controller} MPC"
+    title = f"Fig. {exp.figure}: {exp.controller} MPC" if exp.figure else f"Beyond the seed: {exp.controller}"
     plot_episode(episode, scenario, out / f"{exp.key}.png", title=title)
     if animate:
         animate_episode(episode, scenario, out / f"{exp.key}.gif", title=title)
@@ -324,7 +352,7 @@ def _row(exp: Experiment, scenario: Scenario, result: dict[str, Any]) -> str:
     layouts = "thesis (ours)" if result["scenario"] == "thesis" else f"`{result['scenario']}`"
     dist = ", ".join(f"{d:.3f}" for d in e0["final_distance"])
     return (
-        f"| {exp.figure} | {exp.controller} | {_describe_disturbance(scenario)} | {layouts} "
+        f"| {exp.figure or 'beyond'} | {exp.controller} | {_describe_disturbance(scenario)} | {layouts} "
         f"| {format_rate(s['success_count'], n)} | {format_rate(s['collision_count'], n)} | {parked} "
         f"| {n - s['parked_count']} | {dist} | {_fmt(s['min_robot_clearance'])} | {_fmt(s['min_obstacle_clearance'])} "
         f"| {s['fallbacks']} | {s['time_limit_steps']} | {_fmt(s['solve_time_ms_median'])} / "

@@ -4,7 +4,7 @@ import json
 import subprocess
 import sys
 
-from baselines.thesis import EXPERIMENTS
+from baselines.thesis import BEYOND, EXPERIMENTS
 from swarm_env.evaluation.stats import wilson_interval
 
 SEEDS, LAYOUTS, CAP = 5, 5, 30
@@ -27,7 +27,7 @@ def test_swarm_thesis_writes_intervals_verdicts_and_resumes(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "warning" not in proc.stderr.lower()
     table = (out / "thesis.md").read_text()
-    for exp in EXPERIMENTS:
+    for exp in EXPERIMENTS + BEYOND:
         thesis = json.loads((out / f"{exp.key}.json").read_text())
         layouts = json.loads((out / f"{exp.key}_layouts.json").read_text())
         assert thesis["schema"] == "swarm-eval/1" and thesis["controller"] == exp.controller
@@ -41,7 +41,7 @@ def test_swarm_thesis_writes_intervals_verdicts_and_resumes(tmp_path):
             assert s["success_ci95"] == wilson_interval(s["success_count"], s["episodes"])
             assert all(e["steps"] == CAP for e in result["episodes"])  # 30 steps park nobody
         assert (out / f"{exp.key}.png").stat().st_size > 10_000
-        assert f"| {exp.figure} | {exp.controller} |" in table and exp.seed_outcome in table
+        assert f"| {exp.figure or 'beyond'} | {exp.controller} |" in table and exp.seed_outcome in table
     # Nobody parks in 30 steps: success 0/1 has the interval [0, 79] % (undecided), 0/5 [0, 43] % (decided).
     # Thesis rows: nominal and tube undecided (n = 1), robust agrees, stochastic differs; layout rows
     # (n = 5): robust agrees, the other three differ.
@@ -49,6 +49,7 @@ def test_swarm_thesis_writes_intervals_verdicts_and_resumes(tmp_path):
     assert table.count("| agrees |") == 2
     assert table.count("**differs**: ours does not reach the goals") == 4
     assert "0 % [0, 43] (n = 5)" in table and "0 % [0, 79] (n = 1)" in table
+    assert table.count("| no claim to compare |") == 4  # cbf and distributed, thesis and layouts: beyond the seed
     assert f"Episodes capped at {CAP} steps" in table
     for text in ("D_p + D_d <= D_M", "D_p^2 <= D_M^2 - D_d^2", "squared worst-case cost", "a_1 := |v_1|"):
         assert text in table
@@ -63,7 +64,7 @@ def test_swarm_thesis_writes_intervals_verdicts_and_resumes(tmp_path):
     assert stochastic["disturbance"]["distribution"] == "gaussian" and stochastic["settings"]["epsilon"] == 0.1
     # one line per episode; --resume redoes none of them
     lines = (out / "episodes.jsonl").read_text().splitlines()
-    assert len(lines) == 2 * (SEEDS + LAYOUTS) + 2 * (1 + LAYOUTS)
+    assert len(lines) == 4 * (SEEDS + LAYOUTS) + 2 * (1 + LAYOUTS)  # four disturbed experiments, two not
     again = _thesis(out, "--resume")
     assert again.returncode == 0, again.stderr
     assert (out / "episodes.jsonl").read_text().splitlines() == lines
