@@ -122,7 +122,7 @@ def compact_table(found: dict[tuple[str, str], list[dict[str, Any]]]) -> str:
                 s = summary(lines)
                 text = f"{_percent(s['success'], s['n'])} / {_percent(s['collided'], s['n'])}, n = {s['n']}"
                 if s["override_rate"] is not None:
-                    text += f", overrides {100 * s['override_rate']:.1f} %"
+                    text += f", overrides {100 * s['override_rate']:.2f} %"
                 cells_.append(text)
         rows.append(f"| {name} | " + " | ".join(cells_) + " |")
     return "\n".join(rows)
@@ -155,6 +155,7 @@ PAIRS = [
     ("maskable-ppo", "stochastic"),
     ("ppo + shield", "stochastic"),
     ("ppo", "greedy"),
+    ("maskable-ppo", "tube"),
 ]
 
 
