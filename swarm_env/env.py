@@ -297,19 +297,19 @@ class ParkingEnv(ParallelEnv):
         return result
 
     def _infos(self, poses: np.ndarray, info: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
-        # One zip over ready lists: indexing the arrays per agent costs more than building the dicts.
-        rows = zip(
-            self.possible_agents,
-            poses,
-            self._goals.copy(),  # fresh rows: writable, and a caller's edit stays its own
-            info["distance"][0].tolist(),
-            info["parked"][0].tolist(),
-            info["collided"][0].tolist(),
-            strict=True,
-        )
+        goals = self._goals.copy()  # fresh rows: writable, and a caller's edit stays its own
+        distance, parked = info["distance"][0].tolist(), info["parked"][0].tolist()
+        collided = info["collided"][0].tolist()
+        # Row views by index and plain lists: cheaper than zipping six iterables per step.
         infos = {
-            agent: {"pose": pose, "goal": goal, "distance": distance, "parked": parked, "collided": collided}
-            for agent, pose, goal, distance, parked, collided in rows
+            agent: {
+                "pose": poses[i],
+                "goal": goals[i],
+                "distance": distance[i],
+                "parked": parked[i],
+                "collided": collided[i],
+            }  # fmt: skip
+            for i, agent in enumerate(self.possible_agents)
         }
         if "action_mask" in info:
             for agent, mask in zip(self.possible_agents, info["action_mask"][0], strict=True):
