@@ -258,15 +258,10 @@ def run(
         _write_experiment(out, e, experiment_tasks(e, seeds, counts[e.key], max_steps), lines, animate)
         for e in experiments
     ]
-    log = out / "runs.jsonl"  # one line per invocation, so a resumed run still says how long each part took
-    if not resume and log.exists():
-        log.unlink()
-    with log.open("a") as handle:
-        entry = {"episodes_run": len(tasks) - before, "resumed": before, "sweep_seconds": round(sweep_seconds, 1)}
-        entry.update(workers=workers or default_workers(), load=[round(x, 2) for x in (load, os.getloadavg()[0])])
-        handle.write(json.dumps(entry) + "\n")
+    entry = {"episodes_run": len(tasks) - before, "resumed": before, "sweep_seconds": round(sweep_seconds, 1)}
+    entry.update(workers=workers or default_workers(), load=[round(x, 2) for x in (load, os.getloadavg()[0])])
     context = {
-        "runs": [json.loads(text) for text in log.read_text().splitlines()],
+        "runs": _log_run(out / "runs.jsonl", entry, resume),
         "total": time.perf_counter() - started,
         "sweep": sweep_seconds,
         "episodes": len(tasks),
@@ -281,6 +276,15 @@ def run(
     path = out / "thesis.md"
     path.write_text(_report(rows, context))
     return path
+
+
+def _log_run(log: Path, entry: dict[str, Any], resume: bool) -> list[dict[str, Any]]:
+    """Append this invocation to ``runs.jsonl`` (a resumed run still says how long each part took); all its lines."""
+    if not resume and log.exists():
+        log.unlink()
+    with log.open("a") as handle:
+        handle.write(json.dumps(entry) + "\n")
+    return [json.loads(text) for text in log.read_text().splitlines()]
 
 
 def _write_experiment(
