@@ -84,3 +84,21 @@ def test_env_batched_and_terminate_illegal_wrapper_agree():
     assert not any(aec.terminations.values())
     with pytest.raises(ValueError, match="action_mask: expected true or false, got 'yes'"):
         parking_v0.parallel_env("thesis", action_mask="yes")
+
+
+def test_torchrl_pettingzoo_wrapper_reads_the_masks():
+    torchrl = pytest.importorskip("torchrl.envs.libs.pettingzoo")
+    from torchrl.envs.utils import check_env_specs
+
+    agents = ["robot_0", "robot_1", "robot_2"]
+    raw = parking_v0.parallel_env("thesis", action_mask=True, **BOUNDED)
+    env = torchrl.PettingZooWrapper(raw, use_mask=True, group_map={"robot": agents}, categorical_actions=True)
+    check_env_specs(env)
+    rollout = env.rollout(20)
+    masks = rollout["robot", "action_mask"]
+    assert masks.shape == (20, 3, 2) and not masks.dtype.is_floating_point
+    # every mask TorchRL read is the one the env computed for those poses: spinning always allowed
+    assert bool(masks[..., 0].all())
+    np.testing.assert_array_equal(
+        env.reset()["robot", "action_mask"].numpy(), ActionMasker(raw.scenario)(raw.poses[None])[0] == 1
+    )
