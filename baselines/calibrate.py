@@ -142,8 +142,7 @@ class ChanceConstraints:
 def plan_constraints(ctrl: StochasticMPC, plan: Plan) -> ChanceConstraints:
     """The chance constraints of ``ctrl``'s ``plan``: one face per (robot, obstacle or robot, step) with a variance."""
     sc = ctrl.scenario
-    index = {tuple(row): k for k, row in enumerate(ctrl.sequences.tolist())}
-    var = ctrl.uncertainty[[index[tuple(row)] for row in plan.motions.tolist()]]  # (N, N_p), eq. (15)
+    var = ctrl.uncertainty[plan.info["sequence_index"]]  # (N, N_p), eq. (15)
     mu = plan.predicted[:, 1:, :2]  # (N, N_p, 2)
     normals = face_normals(ctrl.settings.faces)
     n, horizon = var.shape
@@ -212,14 +211,32 @@ def _concat(tables: list[ChanceConstraints]) -> ChanceConstraints:
     )
 
 
+class _RecordingMPC(StochasticMPC):
+    """The stochastic MPC keeping the plan of every step of its episode, so nothing is planned twice."""
+
+    def reset(self) -> None:
+        super().reset()
+        self.history: list[Plan | None] = []
+
+    def plan(self, poses: np.ndarray) -> Plan:
+        self.history.append(None)  # a solve that raises keeps the history aligned with the steps
+        self.history[-1] = super().plan(poses)
+        return self.history[-1]
+
+
+def _episode(ctrl: _RecordingMPC, seed: int, max_steps: int | None) -> tuple[np.ndarray, list[Plan | None]]:
+    """A closed-loop episode's states ``(T, N, 3)`` and the plan chosen at each of them."""
+    trajectory = run_episode(ctrl, ctrl.scenario, seed, max_steps=max_steps).trajectory
+    return trajectory, list(ctrl.history)
+
+
 def _open_loop(
-    ctrl: StochasticMPC, states: np.ndarray, samples: int, rng: np.random.Generator
+    ctrl: StochasticMPC, states: np.ndarray, plans: list[Plan | None], samples: int, rng: np.random.Generator
 ) -> tuple[np.ndarray, ChanceConstraints]:
-    """Empirical violation probability of every chance constraint of the plans at ``states``."""
+    """Empirical violation probability of every chance constraint of the ``plans`` made at ``states``."""
     probabilities, tables = [], []
-    for poses in states:
-        plan = ctrl.plan(poses)
-        if plan.status not in APPLIED:
+    for poses, plan in zip(states, plans, strict=True):
+        if plan is None or plan.status not in APPLIED:
             continue
         c = plan_constraints(ctrl, plan)
         drawn = _simulate(ctrl.scenario, poses, plan.motions, samples, rng)  # (K, N, N_p, 2)
@@ -228,12 +245,11 @@ def _open_loop(
     return (np.concatenate(probabilities) if probabilities else np.empty(0)), _concat(tables)
 
 
-def _closed_loop(ctrl: StochasticMPC, trajectory: np.ndarray, stds: float) -> dict[str, int]:
+def _closed_loop(ctrl: StochasticMPC, trajectory: np.ndarray, plans: list[Plan | None], stds: float) -> dict[str, int]:
     """First-step chance constraints along a closed-loop run: does the next true position violate one?"""
     counts = {"robot_steps": 0, "violations": 0, "active_robot_steps": 0, "active_violations": 0}
-    for t in range(len(trajectory) - 1):
-        plan = ctrl.plan(trajectory[t])
-        if plan.status not in APPLIED:
+    for t, plan in enumerate(plans):
+        if plan is None or plan.status not in APPLIED:
             continue
         c = plan_constraints(ctrl, plan)
         first = _select(c, c.step == 1)
@@ -254,14 +270,13 @@ def _closed_loop(ctrl: StochasticMPC, trajectory: np.ndarray, stds: float) -> di
 
 def calibrate_epsilon(settings: CalibrationSettings, scenario: Scenario, epsilon: float) -> dict[str, Any]:
     """One entry of ``results``: the open-loop calibration and the closed-loop rates at ``epsilon``."""
-    ctrl = StochasticMPC(scenario, epsilon=epsilon, quantile=settings.quantile, horizon=settings.horizon)
-    trajectories = [
-        run_episode(ctrl, scenario, seed, max_steps=settings.max_steps).trajectory for seed in range(settings.episodes)
-    ]
-    states = np.concatenate([t[:-1] for t in trajectories])
+    ctrl = _RecordingMPC(scenario, epsilon=epsilon, quantile=settings.quantile, horizon=settings.horizon)
+    episodes = [_episode(ctrl, seed, settings.max_steps) for seed in range(settings.episodes)]
+    states = np.concatenate([trajectory[:-1] for trajectory, _ in episodes])
+    plans = [plan for _, history in episodes for plan in history]
     picks = np.unique(np.linspace(0, len(states) - 1, settings.states).round().astype(int))
     rng = np.random.default_rng([settings.seed, round(epsilon * 1e6)])
-    violated, constraints = _open_loop(ctrl, states[picks], settings.samples, rng)
+    violated, constraints = _open_loop(ctrl, states[picks], [plans[p] for p in picks], settings.samples, rng)
     by_step = [
         {
             "step": k,
@@ -269,7 +284,7 @@ def calibrate_epsilon(settings: CalibrationSettings, scenario: Scenario, epsilon
         }
         for k in range(1, settings.horizon + 1)
     ]
-    closed = [_closed_loop(ctrl, t, settings.active) for t in trajectories]
+    closed = [_closed_loop(ctrl, trajectory, history, settings.active) for trajectory, history in episodes]
     return {
         "epsilon": epsilon,
         "quantile": settings.quantile,

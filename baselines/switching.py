@@ -417,6 +417,7 @@ class SwitchingMPC(Controller):
         predicted[:, 1:, :2] = positions[robots, choice]
         predicted[:, 1:, 2] = poses[:, 2, None] + self._turned[choice]
         cost = float(costs[robots, choice].sum())
+        info["sequence_index"] = choice  # row of self.sequences chosen for each robot
         return Plan(self.sequences[choice], cost, status, predicted, info=info)
 
     def _generate_constraints(
