@@ -31,15 +31,13 @@ from swarm_env.scenario import expand_scenarios, load_scenario
 from swarm_env.validation import check_int, parse_int_range
 
 
-def _settings_classes(names: list[str], strict: bool) -> tuple[dict[str, type], list[str]]:
+def _settings_classes(names: list[str]) -> tuple[dict[str, type], list[str]]:
     """Settings dataclass of each named controller; names whose class cannot load are skipped (listed)."""
     classes, missing = {}, []
     for name in names:
         try:
             classes[name] = controller_class(name).settings_class
         except ValueError:
-            if strict:
-                raise
             missing.append(name)
     return classes, missing
 
@@ -148,7 +146,7 @@ def build_parser(controllers: list[str] | None = None) -> tuple[argparse.Argumen
         help="run every controller behind the safety shield (its unsafe proposals overridden, SPEC section 10)",
     )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    classes, missing = _settings_classes(registered if controllers is None else controllers, strict=False)
+    classes, missing = _settings_classes(registered if controllers is None else controllers)
     title = "controller settings (override [controllers.*] of the scenario; passed to the controllers that have them)"
     owners = _add_settings_flags(parser.add_argument_group(title), classes)
     if missing:

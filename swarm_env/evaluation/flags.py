@@ -51,13 +51,9 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
-def _per_value_tuple(kind: type) -> Any:
-    """Parse one or more values: a single one stays a scalar, several become a tuple."""
-
-    def finish(values: list[Any]) -> Any:
-        return values[0] if len(values) == 1 else tuple(values)
-
-    return finish
+def _scalar_or_tuple(values: list[Any]) -> Any:
+    """One or more parsed values: a single one stays a scalar, several become a tuple."""
+    return values[0] if len(values) == 1 else tuple(values)
 
 
 def argument_options(cls: type, name: str) -> dict[str, Any]:
@@ -79,7 +75,7 @@ def argument_options(cls: type, name: str) -> dict[str, Any]:
     if len(scalars) == 1 and not tuples and len(args) == 1:
         return {"type": scalars[0]}
     if len(scalars) == 1 and len(tuples) == 1 and len(args) == 2:
-        return {"type": scalars[0], "nargs": "+", "finish": _per_value_tuple(scalars[0])}
+        return {"type": scalars[0], "nargs": "+", "finish": _scalar_or_tuple}
     if not scalars and len(tuples) == 1 and len(args) == 1:
         inner = [a for a in typing.get_args(tuples[0]) if a is not Ellipsis]
         if len(inner) == 1 and inner[0] in _SCALARS:

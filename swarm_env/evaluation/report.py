@@ -37,7 +37,7 @@ def _median(values: list[float]) -> tuple[float | None, list[float] | None]:
 def _rate(flags: list[bool], name: str) -> dict[str, Any]:
     n = len(flags)
     k = int(sum(flags))
-    return {f"{name}_rate": k / n if n else None, f"{name}_ci95": wilson_interval(k, n), f"{name}_count": k}
+    return {f"{name}_rate": k / n, f"{name}_ci95": wilson_interval(k, n), f"{name}_count": k}
 
 
 def _present(values: Iterable[Any]) -> list[float]:

@@ -8,7 +8,7 @@ disturbances and the collision check. The runner only measures: clearances with
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -31,7 +31,6 @@ class Episode:
     references: np.ndarray | None = None  # (T, N, 2) tube references, when the controller has them
     last_plan: Plan | None = None
     tube_radius: float | None = None  # R_M, when the controller's plans carry one
-    extras: dict[str, Any] = field(default_factory=dict)
 
 
 def constraint_violations(positions: np.ndarray, scenario: Scenario, faces: int) -> np.ndarray:
@@ -105,7 +104,6 @@ def run_episode(
     scenario: Scenario,
     seed: int,
     max_steps: int | None = None,
-    progress: tqdm | None = None,
 ) -> Episode:
     """Run ``controller`` in closed loop on ``scenario`` until all robots park or time runs out.
 
@@ -119,7 +117,6 @@ def run_episode(
         scenario: the task, with the disturbance to simulate.
         seed: seeds the env's disturbance generator.
         max_steps: overrides ``scenario.max_steps`` when given.
-        progress: an optional bar advanced once per step.
     """
     env = parallel_env(scenario, collision="continue", max_steps=scenario.max_steps if max_steps is None else max_steps)
     env.reset(seed=seed)
@@ -137,8 +134,6 @@ def run_episode(
         trajectory.append(poses)
         meter.step(poses)
         parked = np.array([infos[a]["parked"] for a in controller.agents])
-        if progress is not None:
-            progress.update(1)
     return Episode(
         record=_record(controller, seed, meter, poses, len(trajectory) - 1, bool(parked.all())),
         trajectory=np.stack(trajectory),
