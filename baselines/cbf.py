@@ -131,15 +131,10 @@ class CBFController(SwitchingMPC):
         positions = self.predict(poses)  # (N, M, 1, 2)
         costs = self.system.delta_v(rotated_coordinates(poses, self.scenario.goals))  # (N, M)
         feasible = self.obstacle_feasible(poses, positions)
-        if not feasible.any(axis=1).all():
-            return self._infeasible(n, "a robot has no motion keeping its obstacle certificates")
-        pairs = np.array(self.coupled_pairs(positions, feasible), dtype=np.int64).reshape(-1, 2)
-        choice = np.argmin(np.where(feasible, costs, np.inf), axis=1)
-        outcome = self._generate_constraints(
-            pairs, choice, positions, costs, feasible, time.perf_counter() + self.settings.time_limit
-        )
+        deadline = time.perf_counter() + self.settings.time_limit
+        outcome = self.solve(positions, costs, feasible, deadline, "no motion keeping its obstacle certificates")
         if isinstance(outcome, Plan):
             return outcome
-        status, info = outcome
+        choice, status, info = outcome
         cost = float(costs[np.arange(n), choice].sum())
         return Plan(self.sequences[choice], cost, status, info=info)

@@ -102,16 +102,12 @@ class _ShieldEngine(SwitchingMPC):
         else:
             tie = -np.log(np.clip(preference, MIN_PROBABILITY, 1.0))
         costs = OVERRIDE_COST * (np.arange(self.scenario.robot.n_motions)[None, :] != proposed[:, None]) + tie
-        if not feasible.any(axis=1).all():
-            return np.full(n, SAFE_MOTION), "infeasible", {"reason": "a robot has no safe motion"}
-        pairs = np.array(self.coupled_pairs(positions, feasible), dtype=np.int64).reshape(-1, 2)
-        choice = np.argmin(np.where(feasible, costs, np.inf), axis=1)
-        outcome = self._generate_constraints(
-            pairs, choice, positions, costs, feasible, time.perf_counter() + self.settings.time_limit
+        outcome = self.solve(
+            positions, costs, feasible, time.perf_counter() + self.settings.time_limit, "no safe motion"
         )
         if isinstance(outcome, Plan):
             return np.full(n, SAFE_MOTION), outcome.status, outcome.info
-        status, info = outcome
+        choice, status, info = outcome
         return self.sequences[choice, 0], status, info
 
 

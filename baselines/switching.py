@@ -402,15 +402,10 @@ class SwitchingMPC(Controller):
         positions = self.predict(poses)  # (N, S, N_p, 2)
         costs = self.sequence_costs(positions)  # (N, S)
         feasible = self.obstacle_feasible(poses, positions)  # (N, S)
-        lonely = np.flatnonzero(~feasible.any(axis=1))
-        if len(lonely):
-            return self._infeasible(n, f"robot {int(lonely[0])}: no obstacle-feasible sequence")
-        pairs = np.array(self.coupled_pairs(positions, feasible), dtype=np.int64).reshape(-1, 2)
-        choice = np.argmin(np.where(feasible, costs, np.inf), axis=1)
-        outcome = self._generate_constraints(pairs, choice, positions, costs, feasible, deadline)
+        outcome = self.solve(positions, costs, feasible, deadline, "no obstacle-feasible sequence")
         if isinstance(outcome, Plan):
             return outcome
-        status, info = outcome
+        choice, status, info = outcome
         robots = np.arange(n)
         predicted = np.empty((n, self.settings.horizon + 1, 3))
         predicted[:, 0] = poses
@@ -419,6 +414,32 @@ class SwitchingMPC(Controller):
         cost = float(costs[robots, choice].sum())
         info["sequence_index"] = choice  # row of self.sequences chosen for each robot
         return Plan(self.sequences[choice], cost, status, predicted, info=info)
+
+    def solve(
+        self, positions: np.ndarray, costs: np.ndarray, feasible: np.ndarray, deadline: float, lonely: str
+    ) -> tuple[np.ndarray, str, dict[str, Any]] | Plan:
+        """The exact joint optimum of ``costs`` over the feasible sequences, with the pair constraints.
+
+        The one search of the engine, for its own cost and for any subclass's (the shield, the
+        barrier certificates): decoupling, then lazy constraint generation over the coupled groups.
+
+        Args:
+            positions, costs, feasible: ``(N, S, N_p, 2)``, ``(N, S)``, ``(N, S)`` tables.
+            deadline: ``time.perf_counter`` seconds.
+            lonely: the reason given when a robot has no feasible sequence at all.
+
+        Returns:
+            ``(row of self.sequences per robot, status, info)``, or the fallback :class:`Plan`.
+        """
+        alone = np.flatnonzero(~feasible.any(axis=1))
+        if len(alone):
+            return self._infeasible(len(positions), f"robot {int(alone[0])}: {lonely}")
+        pairs = np.array(self.coupled_pairs(positions, feasible), dtype=np.int64).reshape(-1, 2)
+        choice = np.argmin(np.where(feasible, costs, np.inf), axis=1)
+        outcome = self._generate_constraints(pairs, choice, positions, costs, feasible, deadline)
+        if isinstance(outcome, Plan):
+            return outcome
+        return (choice, *outcome)
 
     def _generate_constraints(
         self,
