@@ -15,18 +15,37 @@ where the previous one ended within a block). One generator call per episode eve
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from gymnasium import spaces
 
-from swarm_env.dynamics import Increments, advance, disturbed_advance, draw_noise, motion_increments, wrap_angle
+from swarm_env.dynamics import (
+    Stepper,
+    disturb,
+    draw_noise,
+    motion_increments,
+    rotation_factors,
+    wrap_angle,
+)
 from swarm_env.scenario import Scenario
 from swarm_env.task import Measurements, Task, observation_space, resolve
 from swarm_env.validation import check_int
 
 #: Steps of unit noise drawn per generator call; part of the random stream's definition.
 NOISE_BLOCK = 64
+
+
+class Motions(NamedTuple):
+    """The applied motions of one step, ``(B, N)``, in the two forms the step of eq. (8) uses.
+
+    Attributes:
+        factors: ``(2, 2, B, N)`` their :func:`swarm_env.dynamics.rotation_factors`.
+        turn: ``(B, N)`` their heading change ``T omega``.
+    """
+
+    factors: np.ndarray
+    turn: np.ndarray
 
 
 def _seed_list(seed: int | list[int] | tuple[int, ...] | np.ndarray | None, n_envs: int) -> list[int | None]:
@@ -97,7 +116,8 @@ class BatchedParking:
         self.n_robots = self.scenario.n_robots
         self.autoreset = bool(autoreset)
         robot = self.scenario.robot
-        self._increments = motion_increments(robot.v, robot.omega, self.scenario.dt)  # (M,) each
+        increments = motion_increments(robot.v, robot.omega, self.scenario.dt)  # (M,) each
+        self._factors, self._turns = rotation_factors(increments), increments.turn  # (2, 2, M), (M,)
         self._dt = np.array(self.scenario.dt)  # 0-d: a Python float is converted at every call
         self._n_motions = robot.n_motions
         self._max_steps = np.array(self.scenario.max_steps)  # 0-d: compared at every step
@@ -114,6 +134,8 @@ class BatchedParking:
         # B = 1024 (same values).
         self._stored = np.empty((3, self.num_envs, self.n_robots))
         self.poses = self._stored.transpose(1, 2, 0)
+        self._headings = self._stored[2]
+        self._stepper = Stepper(self._stored)
         self.poses[...] = self.scenario.starts
         self.episode_steps = np.zeros(self.num_envs, dtype=np.int64)
         self._one_step = np.ones(self.num_envs, dtype=np.int64)
@@ -225,29 +247,31 @@ class BatchedParking:
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
         """:meth:`step` for an int ``(B, N)`` array already validated, on running episodes."""
-        return self.step_increments(self.increments(actions))
+        return self.step_motions(self.motions(actions))
 
-    def increments(self, actions: np.ndarray) -> Increments:
-        """The eq. (8) increments, ``(B, N)`` each, of the motions ``actions`` (valid indices)."""
-        return Increments(*(table.take(actions) for table in self._increments))
+    def motions(self, actions: np.ndarray) -> Motions:
+        """The applied motions ``actions`` (valid indices, ``(B, N)``) in the forms :meth:`step_motions` takes."""
+        return Motions(self._factors.take(actions, axis=-1), self._turns.take(actions))
 
-    def step_increments(
-        self, increments: Increments
+    def step_motions(
+        self, motions: Motions
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-        """:meth:`step_unchecked` given the increments ``(B, N)`` of the applied motions (:meth:`increments`).
+        """:meth:`step_unchecked` given the applied motions in their prepared forms (:meth:`motions`).
 
-        The single-episode env looks its joint motions' increments up once and steps through here.
+        The single-episode env prepares each joint motion once and steps through here.
         """
         task, poses = self.task, self.poses
+        turn = motions.turn
         if self._noisy:
-            moved = disturbed_advance(poses, increments, self._dt, self._disturbance, self._draw())
-        else:  # what disturbed_advance does without a disturbance, minus a call and a check
-            moved = advance(poses, increments)
+            before = poses.copy()
+            self._stepper.advance(motions.factors, turn)  # the nominal step, in place
+            moved = disturb(before, poses, turn, self._dt, self._disturbance, self._draw())
+            np.copyto(self._stored, moved.transpose(2, 0, 1))
+        else:
+            self._stepper.advance(motions.factors, turn)
         # Wrapped headings keep sin and cos on numpy's fast path (several times slower for
         # the hundreds of radians a spinning robot accumulates) and the state readable.
-        heading = moved[..., 2]
-        heading[...] = wrap_angle(heading)
-        np.copyto(self._stored, moved.transpose(2, 0, 1))
+        wrap_angle(self._headings, self._headings)
         self.episode_steps += self._one_step  # an array of ones: no scalar conversion
         previous, m = self._measured, task.measure(poses)
         self._measured = m
@@ -255,7 +279,7 @@ class BatchedParking:
         terminated, truncated = task.episode_end(m, self.episode_steps, self._max_steps)
         obs = task.observe(poses, m)
         infos: dict[str, np.ndarray] = {
-            "pose": moved,
+            "pose": poses.copy(),
             "distance": m.distance,
             "parked": m.parked,
             "collided": m.collided,

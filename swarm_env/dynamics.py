@@ -19,12 +19,15 @@ __all__ = [
     "DISTRIBUTIONS",
     "Disturbance",
     "Increments",
+    "Stepper",
     "advance",
+    "disturb",
     "disturbed_advance",
     "disturbed_step",
     "draw_noise",
     "motion_increments",
     "motion_table",
+    "rotation_factors",
     "step",
     "wrap_angle",
 ]
@@ -81,30 +84,94 @@ def motion_increments(v: np.ndarray, omega: np.ndarray, dt: float) -> Increments
     return Increments(along, across, turn)
 
 
-def advance(poses: np.ndarray, increments: Increments) -> np.ndarray:
-    """Exact discretisation of the unicycle under a constant motion, eq. (8), from its increments.
+def rotation_factors(increments: Increments, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    """The increments as the factors of :class:`Stepper`'s rotation: ``[[along, along], [-across, across]]``.
+
+    Multiplied by ``[[cos, sin], [sin, cos]]`` of the heading and summed over the first axis,
+    they give eq. (8)'s ``(dx, dy)``. ``-across`` is exact and ``a + (-b)`` is ``a - b`` bit
+    for bit, so this is the arithmetic of the expanded equation, in two array operations.
+
+    Args:
+        increments: of the motions.
+        shape: the trailing shape to broadcast them to (default: that of ``along`` and ``across``).
+
+    Returns:
+        ``(2, 2) + shape``.
+    """
+    along, across = increments.along, increments.across
+    if shape is None:
+        shape = np.broadcast(along, across).shape
+    factors = np.empty((2, 2) + shape)
+    factors[0] = along
+    factors[1, 1] = across
+    np.negative(factors[1, 1, ...], factors[1, 0, ...])  # (the Ellipsis keeps 0-d entries views)
+    return factors
+
+
+class Stepper:
+    """Exact discretisation of the unicycle under a constant motion, eq. (8), in place on fixed poses.
 
     ``x+ = x + along cos(theta) - across sin(theta)``, ``y+ = y + along sin(theta) + across
     cos(theta)``, ``theta+ = theta + T omega``: the trigonometric expansion of
-    ``v (sin(theta + T omega) - sin(theta)) / omega`` and ``v (cos(theta) - cos(theta + T omega)) / omega``.
+    ``v (sin(theta + T omega) - sin(theta)) / omega`` and ``v (cos(theta) - cos(theta + T omega)) / omega``,
+    with the motion's increments (:func:`motion_increments`) as :func:`rotation_factors`.
+
+    The one implementation of eq. (8): :func:`advance` and :func:`step` build a stepper per
+    call; a simulator keeps one over its pose buffer, as the views and the scratch are made
+    here, once (a step of a few robots costs numpy's per-call overhead, about 0.4 us a call,
+    not arithmetic).
+
+    Args:
+        rows: ``(3, ...)`` float64 poses ``(x, y, theta)`` (coordinates first), stepped in place.
+    """
+
+    def __init__(self, rows: np.ndarray) -> None:
+        shape = rows.shape[1:]
+        self.rows = rows
+        self._positions, self._theta = rows[:2], rows[2, ...]  # views, 0-d ones included
+        self._trig = np.empty((2, 2) + shape)  # [[cos, sin], [sin, cos]] of the headings
+        self._cos, self._sin = self._trig[0, 0, ...], self._trig[0, 1, ...]
+        self._sin_copy, self._cos_copy = self._trig[1, 0, ...], self._trig[1, 1, ...]
+        self._products = np.empty((2, 2) + shape)
+        self._along_terms, self._across_terms = self._products[0], self._products[1]
+        self._delta = np.empty((2,) + shape)
+
+    def advance(self, factors: np.ndarray, turn: np.ndarray) -> None:
+        """One step of eq. (8), heading not wrapped.
+
+        Args:
+            factors: :func:`rotation_factors` of the applied motions, ``(2, 2)`` then a shape
+                broadcastable to the poses'.
+            turn: ``T omega`` of the applied motions, broadcastable to the poses' shape.
+        """
+        theta = self._theta
+        np.cos(theta, self._cos)
+        np.sin(theta, self._sin)
+        self._sin_copy[...] = self._sin
+        self._cos_copy[...] = self._cos
+        np.multiply(factors, self._trig, self._products)
+        np.add(self._along_terms, self._across_terms, self._delta)  # (dx, dy)
+        np.add(self._positions, self._delta, self._positions)
+        np.add(theta, turn, theta)
+
+
+def advance(poses: np.ndarray, increments: Increments) -> np.ndarray:
+    """Eq. (8) from the motions' increments (:class:`Stepper`), as a new array.
 
     Args:
         poses: ``(..., 3)`` poses ``(x, y, theta)``.
         increments: of the applied motions, broadcastable to ``poses.shape[:-1]``.
 
     Returns:
-        ``(..., 3)`` poses one sampling time later (heading not wrapped).
+        ``(..., 3)`` poses one sampling time later (heading not wrapped), of the full
+        broadcast shape of the poses and the increments.
     """
-    along, across, turn = increments
-    theta = poses[..., 2]
-    cos, sin = np.cos(theta), np.sin(theta)
-    dx = along * cos - across * sin  # has the full broadcast shape of poses and increments
-    # Filling a preallocated array is several times cheaper than stack(broadcast_arrays(...))
-    # for the few-robot case.
-    out = np.empty(dx.shape + (3,))
-    out[..., 0] = poses[..., 0] + dx
-    out[..., 1] = poses[..., 1] + (along * sin + across * cos)
-    out[..., 2] = theta + turn
+    poses = np.asarray(poses)
+    shape = np.broadcast(poses[..., 0], increments.along, increments.across, increments.turn).shape
+    out = np.empty(shape + (3,))
+    rows = out.transpose((len(shape), *range(len(shape))))  # (3, ...) view of the result
+    rows[...] = poses.transpose((poses.ndim - 1, *range(poses.ndim - 1)))
+    Stepper(rows).advance(rotation_factors(increments, shape), increments.turn)
     return out
 
 
@@ -164,17 +231,35 @@ def disturbed_step(
 def disturbed_advance(
     poses: np.ndarray, increments: Increments, dt: float, disturbance: Disturbance, noise: np.ndarray | None
 ) -> np.ndarray:
-    """:func:`disturbed_step` from the motions' increments (a simulator computes them once per motion).
+    """:func:`disturbed_step` from the motions' increments (a simulator computes them once per motion)."""
+    return disturb(poses, advance(poses, increments), increments.turn, dt, disturbance, noise)
+
+
+def disturb(
+    poses: np.ndarray,
+    nominal: np.ndarray,
+    turn: np.ndarray,
+    dt: float,
+    disturbance: Disturbance,
+    noise: np.ndarray | None,
+) -> np.ndarray:
+    """The disturbed step of SPEC section 2, from the undisturbed one.
 
     The kind's :class:`~swarm_env.disturbances.DisturbanceModel` displaces the positions;
     the heading disturbance ``d3`` is common to every kind: ``theta+ = theta + (1 + d3) T omega``.
+
+    Args:
+        poses: ``(..., 3)`` poses before the step.
+        nominal: ``(..., 3)`` poses after the undisturbed step, eq. (8) (returned when the
+            disturbance is inactive).
+        turn: ``T omega`` of the applied motions.
+        dt, disturbance, noise: as for :func:`disturbed_step`.
     """
-    nominal = advance(poses, increments)
     model = disturbance.model
     if noise is None or not model.active(disturbance.magnitude, disturbance.heading):
         return nominal
     position = model.displace(poses, nominal, disturbance.magnitude * noise[..., :2], dt)
-    theta = poses[..., 2] + (1.0 + disturbance.heading * noise[..., 2]) * increments.turn
+    theta = poses[..., 2] + (1.0 + disturbance.heading * noise[..., 2]) * turn
     return np.concatenate([position, theta[..., None]], axis=-1)
 
 
@@ -182,11 +267,15 @@ _PI = np.array(np.pi)
 _TWO_PI = np.array(2.0 * np.pi)
 
 
-def wrap_angle(theta: np.ndarray) -> np.ndarray:
-    """Heading wrapped to ``[-pi, pi)``."""
+def wrap_angle(theta: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Heading wrapped to ``[-pi, pi)``; into the array ``out`` when given (``out=theta`` wraps in place)."""
     theta = np.asarray(theta)
-    if theta.dtype == np.float64:
-        # 0-d array operands skip the conversion of a Python float (a third of the cost of
-        # each call on a few robots); the same values, but they would promote float32.
+    if theta.dtype != np.float64:
+        return np.subtract(np.remainder(np.add(theta, np.pi, out), 2.0 * np.pi, out), np.pi, out)
+    # 0-d array operands skip the conversion of a Python float (a third of the cost of each
+    # call on a few robots); the same values, but they would promote float32.
+    if out is None:
         return (theta + _PI) % _TWO_PI - _PI
-    return (theta + np.pi) % (2.0 * np.pi) - np.pi
+    np.add(theta, _PI, out)
+    np.remainder(out, _TWO_PI, out)
+    return np.subtract(out, _PI, out)

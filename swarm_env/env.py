@@ -19,15 +19,14 @@ from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils import wrappers
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
-from swarm_env.batched import BatchedParking
-from swarm_env.dynamics import Increments
+from swarm_env.batched import BatchedParking, Motions
 from swarm_env.scenario import Scenario
 from swarm_env.task import ObservationBounds, observation_space, observation_table, resolve, state_space, state_table
 
 RENDER_MODES = ("human", "rgb_array")
-#: Joint motions whose eq. (8) increments are kept (a lookup costs less than building and indexing an
+#: Joint motions whose prepared forms are kept (a lookup costs less than building and indexing an
 #: action array; M ** N joint motions exist, only the ones used are stored).
-INCREMENT_CACHE = 4096
+MOTION_CACHE = 4096
 _INTEGER_TYPES = (int, np.integer)
 
 
@@ -170,7 +169,7 @@ class ParkingEnv(ParallelEnv):
         self.action_spaces = dict.fromkeys(self.possible_agents, self._action_space)
         self._build_spaces()
         self._goals = resolved.goals.copy()
-        self._increments: dict[tuple[int, ...], Increments] = {}
+        self._motions: dict[tuple[int, ...], Motions] = {}
         self._trail: list[np.ndarray] = []
         self._canvas: Any = None
         self._window: Any = None
@@ -271,14 +270,14 @@ class ParkingEnv(ParallelEnv):
                 motions = self._coerce(actions)
                 break
         key = tuple(motions)  # plain ints by now: bools and floats were refused above
-        increments = self._increments.get(key)
-        if increments is None:
-            increments = self._sim.increments(np.array([motions], dtype=np.int64))
-            for array in increments:
+        prepared = self._motions.get(key)
+        if prepared is None:
+            prepared = self._sim.motions(np.array([motions], dtype=np.int64))
+            for array in prepared:
                 array.setflags(write=False)
-            if len(self._increments) < INCREMENT_CACHE:
-                self._increments[key] = increments
-        obs, rewards, terminated, truncated, info = self._sim.step_increments(increments)
+            if len(self._motions) < MOTION_CACHE:
+                self._motions[key] = prepared
+        obs, rewards, terminated, truncated, info = self._sim.step_motions(prepared)
         poses = info["pose"][0]
         done_t, done_tr = bool(terminated[0]), bool(truncated[0])
         result = (
@@ -298,18 +297,17 @@ class ParkingEnv(ParallelEnv):
 
     def _infos(self, poses: np.ndarray, info: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
         goals = self._goals.copy()  # fresh rows: writable, and a caller's edit stays its own
-        distance, parked = info["distance"][0].tolist(), info["parked"][0].tolist()
-        collided = info["collided"][0].tolist()
-        # Row views by index and plain lists: cheaper than zipping six iterables per step.
         infos = {
-            agent: {
-                "pose": poses[i],
-                "goal": goals[i],
-                "distance": distance[i],
-                "parked": parked[i],
-                "collided": collided[i],
-            }  # fmt: skip
-            for i, agent in enumerate(self.possible_agents)
+            agent: {"pose": pose, "goal": goal, "distance": distance, "parked": parked, "collided": collided}
+            for agent, pose, goal, distance, parked, collided in zip(
+                self.possible_agents,
+                poses,
+                goals,
+                info["distance"][0].tolist(),
+                info["parked"][0].tolist(),
+                info["collided"][0].tolist(),
+                strict=True,
+            )
         }
         if "action_mask" in info:
             for agent, mask in zip(self.possible_agents, info["action_mask"][0], strict=True):

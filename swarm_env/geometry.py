@@ -11,16 +11,16 @@ import numpy as np
 from swarm_env.validation import check_int
 
 
-def disc_clearances(
-    points: np.ndarray, centers: np.ndarray, reach: np.ndarray | float, margin: np.ndarray | float
-) -> np.ndarray:
-    """Clearances ``|p_i - q_j| - reach_j - margin_j`` between points and disc centres.
+class DiscClearances:
+    """The clearances ``|p_i - q_j| - reach_j - margin_j`` between points and disc centres, SPEC section 3.
 
-    The one implementation of the clearances of SPEC section 3, for robots and obstacles
-    alike. Coordinates come first (``x`` and ``y`` rows), so both are differenced in one
-    array operation, and the environment can hand over robots and obstacles as one table
-    and get both kinds of clearance at once (numpy's per-call overhead, not arithmetic,
-    dominates the few-robot case).
+    The one implementation of the clearances, for robots and obstacles alike. Coordinates
+    come first (``x`` and ``y`` rows), so both are differenced in one array operation, and the
+    environment can hand over robots and obstacles as one table and get both kinds of
+    clearance at once. Built over fixed arrays (views of them are taken here, and the scratch
+    made here), each call computes the clearances of the values they hold then: a simulator
+    builds one over its position buffers, as numpy's per-call overhead (about 0.4 us), not
+    arithmetic, dominates the few-robot case; :func:`disc_clearances` builds one per call.
 
     Args:
         points: ``(2, ..., N)`` point coordinates (robot centres).
@@ -28,13 +28,39 @@ def disc_clearances(
         reach: subtracted first, broadcastable to ``(..., N, M)`` (``2 R_rob`` for a robot,
             ``R_obs`` for an obstacle; ``-inf`` gives ``+inf``, used for a robot and itself).
         margin: subtracted second (``0`` for a robot, ``R_rob`` for an obstacle).
-
-    Returns:
-        ``(..., N, M)`` clearances.
     """
-    diff = points[..., :, None] - centers[..., None, :]  # (2, ..., N, M)
-    square = diff * diff
-    return np.sqrt(square[0] + square[1]) - reach - margin
+
+    def __init__(
+        self, points: np.ndarray, centers: np.ndarray, reach: np.ndarray | float, margin: np.ndarray | float
+    ) -> None:
+        self._points, self._centers = points[..., :, None], centers[..., None, :]  # (2, ..., N, 1), (2, ..., 1, M)
+        # Scratch in the memory order numpy picks for the operands (episode axis innermost
+        # when the caller's tables are laid out that way); the values do not matter yet.
+        with np.errstate(all="ignore"):
+            self._difference = np.subtract(self._points, self._centers)  # (2, ..., N, M)
+            self._square = np.multiply(self._difference, self._difference)
+            self._square_x, self._square_y = self._square[0], self._square[1]
+            self._sum = np.add(self._square_x, self._square_y)
+        # The clearances come out in C order whatever the scratch's, like reach and margin
+        # (an in-place operation on operands of different layouts is several times slower).
+        self._c_order = self._sum.flags.c_contiguous
+        self._reach, self._margin = reach, margin
+
+    def __call__(self) -> np.ndarray:
+        """``(..., N, M)`` clearances of the current values, a new array."""
+        np.subtract(self._points, self._centers, self._difference)
+        np.multiply(self._difference, self._difference, self._square)
+        total = np.add(self._square_x, self._square_y, self._sum)
+        clearance = np.sqrt(total) if self._c_order else np.sqrt(total, np.empty(total.shape))
+        np.subtract(clearance, self._reach, clearance)
+        return np.subtract(clearance, self._margin, clearance)
+
+
+def disc_clearances(
+    points: np.ndarray, centers: np.ndarray, reach: np.ndarray | float, margin: np.ndarray | float
+) -> np.ndarray:
+    """:class:`DiscClearances` of ``points`` and ``centers`` (see there), ``(..., N, M)``."""
+    return DiscClearances(np.asarray(points), np.asarray(centers), reach, margin)()
 
 
 def _coordinates_first(positions: np.ndarray) -> np.ndarray:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_env.dynamics import step
+from swarm_env.dynamics import Stepper, motion_increments, rotation_factors
 from swarm_env.geometry import face_normals, polytope_margin
 from swarm_env.scenario import SAFE_MOTION, Scenario
 
@@ -40,6 +40,9 @@ class ActionMasker:
         self.scenario = scenario
         self.normals = face_normals(faces)
         self.v, self.omega, self.dt = robot.v, robot.omega, scenario.dt
+        self._increments = motion_increments(robot.v, robot.omega, scenario.dt)  # (M,) each
+        self._factors = rotation_factors(self._increments).reshape(2, 2, 1, 1, -1)  # against (B, N, M)
+        self._steppers: dict[tuple[int, ...], Stepper] = {}  # one per batch shape, its buffers reused
         self.bound = scenario.disturbance.displacement_bound(robot.v, scenario.dt)  # (M,)
         self.spin_always = self.bound[SAFE_MOTION] == 0.0 and robot.v[SAFE_MOTION] == 0.0
         self.centers = scenario.obstacle_centers  # (K, 2)
@@ -50,7 +53,7 @@ class ActionMasker:
 
     def __call__(self, poses: np.ndarray) -> np.ndarray:
         """``(B, N, M)`` int8: 1 where the motion is allowed, for poses ``(B, N, 3)``."""
-        nxt = step(poses[..., None, :], self.v, self.omega, self.dt)[..., :2]  # (B, N, M, 2)
+        nxt = self._next_positions(poses)  # (B, N, M, 2)
         ok = np.ones(nxt.shape[:-1], dtype=bool)
         if len(self.centers):
             margins = polytope_margin(nxt[..., None, :], self.centers, self.obstacle_rho, self.normals)  # (B,N,M,K)
@@ -65,3 +68,12 @@ class ActionMasker:
         else:
             ok[..., SAFE_MOTION] |= ~ok.any(axis=-1)  # no safe motion: spin, the least displacement
         return ok.astype(np.int8)
+
+    def _next_positions(self, poses: np.ndarray) -> np.ndarray:
+        """``(B, N, M, 2)``: the position after one step of each motion, eq. (8), from ``poses`` ``(B, N, 3)``."""
+        stepper = self._steppers.get(poses.shape)
+        if stepper is None:
+            stepper = self._steppers[poses.shape] = Stepper(np.empty((3, *poses.shape[:-1], len(self.v))))
+        stepper.rows[...] = poses.transpose(2, 0, 1)[..., None]
+        stepper.advance(self._factors, self._increments.turn)
+        return stepper.rows[:2].transpose(1, 2, 3, 0)

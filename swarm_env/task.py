@@ -21,7 +21,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from gymnasium import spaces
 
-from swarm_env.geometry import disc_clearances
+from swarm_env.geometry import DiscClearances
 from swarm_env.masks import ActionMasker
 from swarm_env.scenario import Scenario, load_scenario
 from swarm_env.validation import check_bool, check_choice, check_int, check_number
@@ -394,14 +394,15 @@ class Task:
     per-call overhead, about half a microsecond, not by arithmetic; so fewer, larger calls):
 
     - robots and obstacles form one entity table, so both kinds of clearance come from one
-      :func:`~swarm_env.geometry.disc_clearances` call;
-    - the goal joins the entities as column 0 of the gather table, so the goal and the
-      observed entities are rotated into the robot frame by the same six operations;
+      :class:`~swarm_env.geometry.DiscClearances` call;
+    - the goal and the observed entities are gathered by one ``take`` (the goal as column 0),
+      so they are rotated into the robot frame together, by four operations;
     - the observation is assembled by one ``take`` from a flat float32 table, whose padding
       (a zero) and presence flags (a one) are constant entries; which table entry feeds which
       observation index follows from the field tuples (:meth:`TaskSettings.layout`);
-    - operands are precomputed at their full shape or as 0-d arrays, and views of the
-      buffers are made once, so that each call takes numpy's fast path.
+    - operands are precomputed at their full shape or as 0-d arrays, results go to
+      contiguous buffers, and views of the buffers are made once, so that each call takes
+      numpy's fast path (a broadcast, strided or keyword output costs up to three times more).
 
     Buffers reused across calls hold only intermediate values; every array returned is new.
 
@@ -434,19 +435,23 @@ class Task:
         self._state[..., 4:] = goals
 
     def _build_measurement(self, num_envs: int) -> None:
-        """Entity table and constants of :meth:`measure`."""
+        """Position buffers, entity table and clearance constants of :meth:`measure`."""
         scenario, n, k = self.scenario, self._n, self.scenario.n_obstacles
         robot = scenario.robot
         entities = n + k
-        # Entity centres (x and y rows): robots (rewritten at every call), then obstacles.
-        # From EPISODES_INNER episodes on, the episode axis is innermost in memory: the
-        # pairwise broadcasting over (B, N, N + K) then runs long loops (same values).
+        # Robot positions as x and y rows, contiguous: operands of equal shapes and layouts
+        # take numpy's fast path (a strided or broadcast operand costs about twice as much).
+        self._positions = np.empty((2, num_envs, n))
+        # Entity centres (x and y rows): robots (copied at every call), then obstacles. From
+        # EPISODES_INNER episodes on, the episode axis is innermost in memory: the pairwise
+        # broadcasting over (B, N, N + K) then runs long loops (same values).
         if num_envs >= EPISODES_INNER:
             self._entities = np.empty((2, entities, num_envs)).transpose(0, 2, 1)
         else:
             self._entities = np.empty((2, num_envs, entities))
         self._entities[:, :, n:] = scenario.obstacle_centers.T[:, None, :]
-        self._robots = self._entities[:, :, :n]  # views of persistent buffers, made once
+        self._entity_robots = self._entities[:, :, :n]  # views of persistent buffers, made once
+        points = self._positions if num_envs < EPISODES_INNER else self._entity_robots
         # Clearance = centre distance - reach - margin: 2 R_rob - 0 between robots (-inf on
         # the diagonal gives +inf for a robot and itself), R_obs - R_rob to an obstacle; the
         # same two subtractions, in the same order, as robot_ and obstacle_clearances.
@@ -455,42 +460,49 @@ class Task:
         reach = np.concatenate([np.full((n, n), 2.0 * robot.radius), np.tile(scenario.obstacle_radii, (n, 1))], 1)
         np.fill_diagonal(reach, -np.inf)
         full = (num_envs, n, entities)
-        self._reach = np.broadcast_to(reach, full).copy()
-        self._margin = np.broadcast_to(np.concatenate([np.zeros(n), np.full(k, robot.radius)]), full).copy()
+        margin = np.broadcast_to(np.concatenate([np.zeros(n), np.full(k, robot.radius)]), full).copy()
+        self._clearances = DiscClearances(points, self._entities, np.broadcast_to(reach, full).copy(), margin)
         self._goals_t = np.broadcast_to(scenario.goals.T[:, None, :], (2, num_envs, n)).copy()
         self._group_key = np.broadcast_to(np.concatenate([np.zeros(n), np.full(k, OBSTACLE_KEY)]), full).copy()
 
     def _build_gather(self, num_envs: int) -> None:
-        """Gather table and sort keys of :meth:`observe`."""
+        """Gather table, its index and the sort keys of :meth:`observe`."""
         n, entities = self._n, self._n + self.scenario.n_obstacles
-        # Gather table, per robot: column 0 the goal, columns 1.. the entities; rows x and y
-        # (world-frame offsets, float32) and the value (distance to the goal, clearances).
-        # Entities are ordered by a stable argsort of their clearance, the obstacles keyed
-        # past every robot and the goal (-inf) before everything: the first columns of the
-        # order are the goal, the other robots, then the obstacles (the robot itself, +inf, last).
-        self._gather = np.zeros((3, num_envs, n, 1 + entities), dtype=np.float32)
-        self._gather_flat = self._gather.reshape(3, -1)
-        self._goal_offsets, self._goal_value = self._gather[:2, :, :, 0], self._gather[2, :, :, 0]
-        self._entity_offsets, self._entity_values = self._gather[:2, :, :, 1:], self._gather[2, :, :, 1:]
+        # Gather table, three rows: x and y (world-frame offsets, float32) and the value
+        # (distance to the goal, clearances); per row, first the (B, N, N + K) entity block,
+        # then the (B, N) goal block, each contiguous, so that they are written by fast calls.
+        pairs = num_envs * n * entities
+        self._gather_flat = np.zeros((3, pairs + num_envs * n), dtype=np.float32)
+        entity_block = self._gather_flat[:, :pairs].reshape(3, num_envs, n, entities)
+        self._goal_block = self._gather_flat[:, pairs:].reshape(3, num_envs, n)
+        self._goal_offsets, self._goal_value = self._goal_block[:2], self._goal_block[2]
+        self._entity_offsets, self._entity_values = entity_block[:2], entity_block[2]
         entities32 = np.empty((2, num_envs, entities), dtype=np.float32)
         entities32[:, :, n:] = self.scenario.obstacle_centers.T[:, None, :]
         self._robots32 = entities32[:, :, :n]
         self._entity_columns32, self._robot_rows32 = entities32[:, :, None, :], entities32[:, :, :n, None]
-        key = np.empty((num_envs, n, 1 + entities))
-        key[..., 0] = -np.inf
-        self._key, self._entity_key = key, key[..., 1:]
-        picked = np.concatenate([[0], 1 + np.arange(self.neighbors), n + np.arange(self.obstacles)])
+        # Entities are ordered by a stable argsort of their clearance, the obstacles keyed past
+        # every robot: the other robots first, then the obstacles (the robot itself, +inf, last).
+        # Column 0 of what is gathered is the goal, then the picked places of that order.
+        picked = np.concatenate([np.arange(self.neighbors), n - 1 + np.arange(self.obstacles)]).astype(np.int64)
         self._picked = picked
-        self._picked_prefix = len(picked) if np.array_equal(picked, np.arange(len(picked))) else 0
-        self._rows = (np.arange(num_envs * n) * (1 + entities)).reshape(num_envs, n, 1)
-        # The heading of robot (b, i), repeated for each of its picked columns: the rotation
+        width = 1 + len(picked)
+        full = (num_envs, n, entities)
+        self._pair_rows = np.broadcast_to((np.arange(num_envs * n) * entities).reshape(num_envs, n, 1), full).copy()
+        self._pair_index = np.empty(full, dtype=np.int64)
+        self._gather_index = np.empty((num_envs, n, width), dtype=np.int64)
+        self._gather_index[..., 0] = pairs + np.arange(num_envs * n).reshape(num_envs, n)
+        self._entity_index = self._gather_index[..., 1:]
+        prefix = np.array_equal(picked, np.arange(len(picked)))
+        self._picked_pairs = self._pair_index[..., : len(picked)] if prefix else None
+        # The heading of robot (b, i), repeated for each of its gathered columns: the rotation
         # then multiplies arrays of equal shapes (cos and sin of the copies are the same values).
-        width = len(picked)
         self._heading_index = np.repeat(np.arange(num_envs * n), width).reshape(num_envs, n, width)
+        self._width = width
 
     def _build_observation_index(self, num_envs: int) -> None:
         """The flat float32 table and, from the field layout, the index of each observation entry."""
-        n, width = self._n, len(self._picked)
+        n, width = self._n, self._width
         # One flat float32 table that the observation is taken from in one call: one block of
         # (B, N, 1 + seen) per name of _BLOCKS, then a zero (padding) and a one (presence flags).
         block = num_envs * n * width
@@ -498,9 +510,15 @@ class Task:
         self._table[-1] = 1.0
         zero, one = len(_BLOCKS) * block, len(_BLOCKS) * block + 1
         blocks = self._table[:zero].reshape(len(_BLOCKS), num_envs, n, width)
-        self._picked_block, self._picked_x, self._picked_y = blocks[:3], blocks[0], blocks[1]
+        self._picked_block = blocks[:3]
         self._frame_x, self._frame_y = blocks[_BLOCKS.index("frame_x")], blocks[_BLOCKS.index("frame_y")]
         self._cos, self._sin = blocks[_BLOCKS.index("cos")], blocks[_BLOCKS.index("sin")]
+        # The rotation multiplies (cos, sin) by (dx, dy), then by (dy, dx) (a reversed view):
+        # two calls for the four products, each block a contiguous operand.
+        self._trig = blocks[_BLOCKS.index("cos") : _BLOCKS.index("sin") + 1]
+        self._offsets, self._swapped = blocks[:2], blocks[1::-1]
+        self._products = np.empty_like(self._trig)
+        self._cos_terms, self._sin_terms = self._products[0], self._products[1]
         where = np.arange(zero).reshape(len(_BLOCKS), num_envs, n, width)  # table index of each block entry
         neighbors = self.settings.n_neighbors
         index = np.full((num_envs, n, self.settings.obs_dim), zero, dtype=np.int64)
@@ -527,11 +545,12 @@ class Task:
 
     def measure(self, poses: np.ndarray) -> Measurements:
         """Distances, clearances (SPEC section 3), parked and collided flags of ``poses`` ``(B, N, 3)``."""
-        robots = self._robots
-        robots[...] = poses[..., :2].transpose(2, 0, 1)
-        to_goal = self._goals_t - robots  # (2, B, N): x and y rows
+        positions = self._positions
+        positions[...] = poses[..., :2].transpose(2, 0, 1)
+        self._entity_robots[...] = positions
+        to_goal = self._goals_t - positions  # (2, B, N): x and y rows
         distance = np.hypot(to_goal[0], to_goal[1])
-        clearance = disc_clearances(robots, self._entities, self._reach, self._margin)
+        clearance = self._clearances()
         if self._small:
             collided = _any_last(clearance < _ZERO)
         else:
@@ -549,26 +568,31 @@ class Task:
         # faster trigonometry and half the memory traffic at B = 1024.
         theta = poses[..., 2].astype(np.float32).take(self._heading_index)  # (B, N, 1 + seen)
         cos, sin = self._cos, self._sin
-        np.cos(theta, out=cos)
-        np.sin(theta, out=sin)
+        np.cos(theta, cos)
+        np.sin(theta, sin)
         self._goal_offsets[...] = m.goal_rows
         self._goal_value[...] = m.distance
         picked = self._picked_block
         if self._seen:
             self._robots32[...] = poses[..., :2].transpose(2, 0, 1)
-            np.subtract(self._entity_columns32, self._robot_rows32, out=self._entity_offsets)
+            np.subtract(self._entity_columns32, self._robot_rows32, self._entity_offsets)
             self._entity_values[...] = m.clearance
-            np.add(m.clearance, self._group_key, out=self._entity_key)
-            order = self._key.argsort(axis=-1, kind="stable")
-            order = order[..., : self._picked_prefix] if self._picked_prefix else order.take(self._picked, axis=-1)
+            order = np.add(m.clearance, self._group_key).argsort(axis=-1, kind="stable")
+            pairs = np.add(self._pair_rows, order, self._pair_index)  # gather table columns
+            if self._picked_pairs is not None:
+                self._entity_index[...] = self._picked_pairs
+            else:
+                pairs.take(self._picked, axis=-1, out=self._entity_index)
             # ndarray.take gathers an order of magnitude faster than fancy indexing here;
             # "clip" (the indices are valid) writes straight into the table, unbuffered.
-            self._gather_flat.take(self._rows + order, axis=1, out=picked, mode="clip")
+            self._gather_flat.take(self._gather_index, axis=1, out=picked, mode="clip")
         else:
-            picked[...] = self._gather[..., :1]
-        dx, dy = self._picked_x, self._picked_y
-        np.add(cos * dx, sin * dy, out=self._frame_x)
-        np.subtract(cos * dy, sin * dx, out=self._frame_y)
+            picked[...] = self._goal_block[..., None]
+        products, cos_terms, sin_terms = self._products, self._cos_terms, self._sin_terms
+        np.multiply(self._trig, self._offsets, products)  # cos dx, sin dy
+        np.add(cos_terms, sin_terms, self._frame_x)
+        np.multiply(self._trig, self._swapped, products)  # cos dy, sin dx
+        np.subtract(cos_terms, sin_terms, self._frame_y)
         return self._table.take(self._observation_index)
 
     def state(self, poses: np.ndarray) -> np.ndarray:

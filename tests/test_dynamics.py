@@ -11,12 +11,15 @@ from swarm_env import load_scenario
 from swarm_env.dynamics import (
     Disturbance,
     Increments,
+    Stepper,
     advance,
     disturbed_step,
     draw_noise,
     motion_increments,
     motion_table,
+    rotation_factors,
     step,
+    wrap_angle,
 )
 
 THESIS = load_scenario("thesis")
@@ -187,3 +190,34 @@ def test_increments_of_the_thesis_arc_by_hand():
     np.testing.assert_allclose(
         advance(np.zeros(3), Increments(along[1], across[1], turn[1]))[:2], [along[1], across[1]]
     )
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), robots=st.integers(1, 7))
+def test_the_stepper_is_the_expanded_eq_8_bit_for_bit(seed, robots):
+    # The stepper multiplies [[along, along], [-across, across]] by [[cos, sin], [sin, cos]] and
+    # sums; written out, x + (along cos - across sin) and y + (along sin + across cos). IEEE
+    # arithmetic makes a + (-b) and a - b the same number, so the bits must be equal, step after step.
+    rng = np.random.default_rng(seed)
+    poses = np.concatenate([rng.uniform(-3, 3, (2, robots, 2)), rng.uniform(-4, 4, (2, robots, 1))], axis=-1)
+    rows = np.ascontiguousarray(poses.transpose(2, 0, 1))
+    stepper = Stepper(rows)
+    for _ in range(5):
+        motions = rng.integers(0, 2, (2, robots))
+        along, across, turn = (t[motions] for t in motion_increments(V, OMEGA, DT))
+        x, y, theta = poses[..., 0], poses[..., 1], poses[..., 2]
+        cos, sin = np.cos(theta), np.sin(theta)
+        poses = np.stack([x + (along * cos - across * sin), y + (along * sin + across * cos), theta + turn], -1)
+        stepper.advance(rotation_factors(Increments(along, across, turn)), turn)
+        np.testing.assert_array_equal(stepper.rows, poses.transpose(2, 0, 1))
+
+
+def test_wrap_angle_in_place_is_the_same_as_a_new_array():
+    theta = np.linspace(-40.0, 40.0, 1001)
+    wrapped = wrap_angle(theta)
+    assert wrapped.min() >= -math.pi and wrapped.max() < math.pi
+    np.testing.assert_allclose(np.cos(wrapped), np.cos(theta), atol=1e-12)
+    again = theta.copy()
+    assert wrap_angle(again, again) is again
+    np.testing.assert_array_equal(again, wrapped)
+    assert wrap_angle(np.float64(4.0)) == pytest.approx(4.0 - 2 * math.pi)

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swarm_env.geometry import (
+    DiscClearances,
     face_normals,
     min_clearances,
     obstacle_clearances,
@@ -18,6 +19,25 @@ from swarm_env.geometry import (
 )
 
 coords = st.floats(-3.0, 3.0, allow_nan=False)
+
+
+@pytest.mark.parametrize("episodes_inner", [False, True])
+def test_a_clearance_table_follows_its_buffers_and_answers_in_c_order(episodes_inner):
+    # Built once over buffers (as the simulator does), each call must see the values the
+    # buffers hold then, whatever their memory order, and give |p - c| - reach - margin.
+    rng = np.random.default_rng(0)
+    points = np.empty((2, 3, 40)).transpose(0, 2, 1) if episodes_inner else np.empty((2, 40, 3))
+    centers = rng.uniform(-1, 1, (2, 40, 5))
+    reach, margin = rng.uniform(0, 0.2, (40, 3, 5)), 0.055
+    table = DiscClearances(points, centers, reach, margin)
+    for _ in range(3):
+        points[...] = rng.uniform(-1, 1, (2, 40, 3))
+        got = table()
+        by_hand = np.hypot(
+            points[0][..., :, None] - centers[0][..., None, :], points[1][..., :, None] - centers[1][..., None, :]
+        )
+        np.testing.assert_allclose(got, by_hand - reach - margin, atol=1e-12)
+        assert got.flags.c_contiguous
 
 
 def test_clearances_by_hand():
