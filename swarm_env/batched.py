@@ -276,7 +276,7 @@ class BatchedParking:
         previous, m = self._measured, task.measure(poses)
         self._measured = m
         rewards = task.reward(previous, m)
-        terminated, truncated = task.episode_end(m, self.episode_steps, self._max_steps)
+        terminated, truncated, ended = task.episode_end(m, self.episode_steps, self._max_steps)
         obs = task.observe(poses, m)
         infos: dict[str, np.ndarray] = {
             "pose": poses.copy(),
@@ -284,8 +284,8 @@ class BatchedParking:
             "parked": m.parked,
             "collided": m.collided,
         }
-        done = terminated | truncated
-        if np.count_nonzero(done):  # a fast path of numpy, unlike any()
+        if ended:
+            done = terminated | truncated
             if self.autoreset:
                 infos["final_obs"] = np.where(done[:, None, None], obs, np.float32(0.0))
                 infos["_final_obs"] = done

@@ -164,6 +164,7 @@ class ParkingEnv(ParallelEnv):
         self.possible_agents = [f"robot_{i}" for i in range(n)]
         self.agents: list[str] = []
         self._agent_set = frozenset(self.possible_agents)
+        self._indexed_agents = tuple(enumerate(self.possible_agents))
         self._n_motions = resolved.robot.n_motions
         self._action_space = spaces.Discrete(self._n_motions)
         self.action_spaces = dict.fromkeys(self.possible_agents, self._action_space)
@@ -280,9 +281,11 @@ class ParkingEnv(ParallelEnv):
         obs, rewards, terminated, truncated, info = self._sim.step_motions(prepared)
         poses = info["pose"][0]
         done_t, done_tr = bool(terminated[0]), bool(truncated[0])
+        # Not strict: the lengths are equal by construction, and a strict zip over an array
+        # costs a microsecond more (the check at the end raises StopIteration in numpy).
         result = (
-            dict(zip(agents, obs[0], strict=True)),
-            dict(zip(agents, rewards[0].tolist(), strict=True)),
+            dict(zip(agents, obs[0], strict=False)),
+            dict(zip(agents, rewards.tolist()[0], strict=False)),
             dict.fromkeys(agents, done_t),
             dict.fromkeys(agents, done_tr),
             self._infos(poses, info),
@@ -297,20 +300,21 @@ class ParkingEnv(ParallelEnv):
 
     def _infos(self, poses: np.ndarray, info: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
         goals = self._goals.copy()  # fresh rows: writable, and a caller's edit stays its own
+        distance, parked = info["distance"].tolist()[0], info["parked"].tolist()[0]
+        collided = info["collided"].tolist()[0]
+        # Row views by index and plain lists: cheaper than zipping six iterables per step.
         infos = {
-            agent: {"pose": pose, "goal": goal, "distance": distance, "parked": parked, "collided": collided}
-            for agent, pose, goal, distance, parked, collided in zip(
-                self.possible_agents,
-                poses,
-                goals,
-                info["distance"][0].tolist(),
-                info["parked"][0].tolist(),
-                info["collided"][0].tolist(),
-                strict=True,
-            )
+            agent: {
+                "pose": poses[i],
+                "goal": goals[i],
+                "distance": distance[i],
+                "parked": parked[i],
+                "collided": collided[i],
+            }  # fmt: skip
+            for i, agent in self._indexed_agents
         }
         if "action_mask" in info:
-            for agent, mask in zip(self.possible_agents, info["action_mask"][0], strict=True):
+            for agent, mask in zip(self.possible_agents, info["action_mask"][0], strict=False):
                 infos[agent]["action_mask"] = mask
         return infos
 

@@ -370,14 +370,6 @@ def _min_last(values: np.ndarray) -> np.ndarray:
     return result
 
 
-def _all_last(flags: np.ndarray) -> np.ndarray:
-    """``flags.all(axis=-1)``; a count (a fast path of numpy) settles the usual all-or-none case."""
-    count = np.count_nonzero(flags)
-    if count == flags.size:
-        return np.ones(flags.shape[:-1], dtype=bool)
-    return np.zeros(flags.shape[:-1], dtype=bool) if count == 0 else flags.all(axis=-1)
-
-
 def _any_last(flags: np.ndarray) -> np.ndarray:
     """``flags.any(axis=-1)``; a count settles the usual none case (an axis reduction costs more)."""
     return flags.any(axis=-1) if np.count_nonzero(flags) else np.zeros(flags.shape[:-1], dtype=bool)
@@ -621,17 +613,30 @@ class Task:
 
     def episode_end(
         self, m: Measurements, episode_steps: np.ndarray, max_steps: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """``(terminated, truncated)``, ``(B,)`` bool each, after a step that reached ``m``.
+    ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """``(terminated, truncated, ended)`` after a step that reached ``m``: ``(B,)`` bool each, and any of them.
 
         Terminated when every robot of the episode is parked, or (``collision="terminate"``)
         when any is in collision; truncated when ``episode_steps >= max_steps`` and not
         terminated. ``max_steps`` is a 0-d int array (a Python int is converted at every call).
         """
-        terminated = _all_last(m.parked)
-        if self._terminate_on_collision:
-            terminated |= _any_last(m.collided)
+        # Counts (a fast path of numpy; an axis reduction costs more) settle the usual cases:
+        # nobody or everybody parked, no collision, no truncation.
+        parked, ended = m.parked, None
+        count = np.count_nonzero(parked)
+        if count == 0:
+            terminated, ended = np.zeros(self._shape[0], dtype=bool), False
+        elif count == parked.size:
+            terminated, ended = np.ones(self._shape[0], dtype=bool), True
+        else:
+            terminated = parked.all(axis=-1)
+        if self._terminate_on_collision and np.count_nonzero(m.collided):
+            terminated |= m.collided.any(axis=-1)
+            ended = True
         truncated = episode_steps >= max_steps
-        if np.count_nonzero(truncated):  # else all False already
+        if np.count_nonzero(truncated):
             truncated &= ~terminated
-        return terminated, truncated
+            ended = True
+        elif ended is None:
+            ended = bool(np.count_nonzero(terminated))
+        return terminated, truncated, ended

@@ -9,7 +9,9 @@ from swarm_env import parking_v0
 from swarm_env.batched import NOISE_BLOCK, BatchedParking
 from swarm_env.geometry import obstacle_clearances, robot_clearances
 from swarm_env.scenario import load_scenario, scenario_from_dict
-from swarm_env.task import EPISODES_INNER, Task, _all_last, _any_last, _min_last
+from swarm_env.task import EPISODES_INNER, Measurements, Task, TaskSettings, _any_last, _min_last
+
+THESIS = load_scenario("thesis")
 
 CASES = [
     ("thesis", {"disturbance": "multiplicative", "distribution": "gaussian", "max_steps": NOISE_BLOCK + 7}),
@@ -174,15 +176,24 @@ def test_min_last_is_the_minimum(shape: tuple[int, ...]) -> None:
     np.testing.assert_array_equal(_min_last(values), values.min(axis=-1))
 
 
+@pytest.mark.parametrize("collision", ["terminate", "continue"])
 @pytest.mark.parametrize("fill", [None, False, True])
-def test_all_and_any_last_match_numpy(fill: bool | None) -> None:
-    flags = np.random.default_rng(1).random((7, 4)) < 0.5
-    if fill is not None:
-        flags[...] = fill
-    np.testing.assert_array_equal(_all_last(flags), flags.all(axis=-1))
-    np.testing.assert_array_equal(_any_last(flags), flags.any(axis=-1))
-    assert _all_last(np.zeros((3, 0), dtype=bool)).all()  # all() of nothing is True
+def test_episode_end_matches_numpy_reductions(fill: bool | None, collision: str) -> None:
+    # The counts that settle the usual cases must give what all/any over the robots give.
+    rng = np.random.default_rng(1)
+    task = Task(THESIS, TaskSettings(collision=collision), 7)
+    for steps in (np.full(7, 3), np.arange(7)):
+        parked, collided = rng.random((7, 3)) < 0.5, rng.random((7, 3)) < 0.2
+        if fill is not None:
+            parked[...] = fill
+        m = Measurements(np.zeros((2, 7, 3)), np.zeros((7, 3)), np.zeros((7, 3, 5)), parked, collided)
+        terminated, truncated, ended = task.episode_end(m, steps, np.array(5))
+        expected = parked.all(axis=-1) | (collided.any(axis=-1) if collision == "terminate" else False)
+        np.testing.assert_array_equal(terminated, expected)
+        np.testing.assert_array_equal(truncated, (steps >= 5) & ~expected)
+        assert ended == bool((terminated | truncated).any())
     assert not _any_last(np.zeros((3, 0), dtype=bool)).any()
+    np.testing.assert_array_equal(_any_last(collided), collided.any(axis=-1))
 
 
 @pytest.mark.parametrize("num_envs", [1, EPISODES_INNER + 5])
