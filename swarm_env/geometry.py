@@ -38,9 +38,9 @@ class DiscClearances:
         # when the caller's tables are laid out that way); the values do not matter yet.
         with np.errstate(all="ignore"):
             self._difference = np.subtract(self._points, self._centers)  # (2, ..., N, M)
-            self._square = np.multiply(self._difference, self._difference)
-            self._square_x, self._square_y = self._square[0], self._square[1]
-            self._sum = np.add(self._square_x, self._square_y)
+        self._square = np.empty_like(self._difference)
+        self._square_x, self._square_y = self._square[0], self._square[1]
+        self._sum = np.empty_like(self._square_x)
         # The clearances come out in C order whatever the scratch's, like reach and margin
         # (an in-place operation on operands of different layouts is several times slower).
         self._c_order = self._sum.flags.c_contiguous

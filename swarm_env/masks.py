@@ -39,9 +39,9 @@ class ActionMasker:
         robot = scenario.robot
         self.scenario = scenario
         self.normals = face_normals(faces)
-        self.v, self.omega, self.dt = robot.v, robot.omega, scenario.dt
-        self._increments = motion_increments(robot.v, robot.omega, scenario.dt)  # (M,) each
-        self._factors = rotation_factors(self._increments).reshape(2, 2, 1, 1, -1)  # against (B, N, M)
+        increments = motion_increments(robot.v, robot.omega, scenario.dt)  # (M,) each
+        self._factors = rotation_factors(increments).reshape(2, 2, 1, 1, -1)  # against (B, N, M)
+        self._turns = increments.turn
         self._steppers: dict[tuple[int, ...], Stepper] = {}  # one per batch shape, its buffers reused
         self.bound = scenario.disturbance.displacement_bound(robot.v, scenario.dt)  # (M,)
         self.spin_always = self.bound[SAFE_MOTION] == 0.0 and robot.v[SAFE_MOTION] == 0.0
@@ -73,7 +73,7 @@ class ActionMasker:
         """``(B, N, M, 2)``: the position after one step of each motion, eq. (8), from ``poses`` ``(B, N, 3)``."""
         stepper = self._steppers.get(poses.shape)
         if stepper is None:
-            stepper = self._steppers[poses.shape] = Stepper(np.empty((3, *poses.shape[:-1], len(self.v))))
+            stepper = self._steppers[poses.shape] = Stepper(np.empty((3, *poses.shape[:-1], len(self._turns))))
         stepper.rows[...] = poses.transpose(2, 0, 1)[..., None]
-        stepper.advance(self._factors, self._increments.turn)
+        stepper.advance(self._factors, self._turns)
         return stepper.rows[:2].transpose(1, 2, 3, 0)

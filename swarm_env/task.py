@@ -490,11 +490,10 @@ class Task:
         # The heading of robot (b, i), repeated for each of its gathered columns: the rotation
         # then multiplies arrays of equal shapes (cos and sin of the copies are the same values).
         self._heading_index = np.repeat(np.arange(num_envs * n), width).reshape(num_envs, n, width)
-        self._width = width
 
     def _build_observation_index(self, num_envs: int) -> None:
         """The flat float32 table and, from the field layout, the index of each observation entry."""
-        n, width = self._n, self._width
+        n, width = self._n, 1 + len(self._picked)  # the goal, then the picked entities
         # One flat float32 table that the observation is taken from in one call: one block of
         # (B, N, 1 + seen) per name of _BLOCKS, then a zero (padding) and a one (presence flags).
         block = num_envs * n * width
