@@ -1,5 +1,6 @@
 """Sweeps: the same episodes whatever the backend and worker count, resumable, summarised with intervals."""
 
+import gzip
 import json
 import math
 import os
@@ -13,7 +14,7 @@ import pytest
 from swarm_env.evaluation.cli import main as swarm_eval
 from swarm_env.evaluation.report import summarize
 from swarm_env.evaluation.stats import bootstrap_median_interval, rates_differ, two_proportion_p_value, wilson_interval
-from swarm_env.evaluation.sweep import EpisodeTask, grid, read_lines, run_sweep
+from swarm_env.evaluation.sweep import EpisodeTask, LineWriter, grid, read_lines, run_sweep
 
 DISTURBED = {"disturbance": "multiplicative", "distribution": "gaussian", "magnitude": 0.4}
 TIMING_KEYS = {"solve_time_ms", "step_solve_ms"}
@@ -68,6 +69,49 @@ def test_results_are_appended_and_resumed_without_redoing_an_episode(tmp_path):
     assert [line["key"] for line in stored] == [t.key for t in tasks]
     assert lines[:3] == first
     assert _outcomes(lines) == _outcomes(run_sweep(tasks, workers=1, show_progress=False))
+
+
+def test_gzip_results_append_one_member_per_line_and_resume_past_a_torn_member(tmp_path):
+    results = tmp_path / "sweep.jsonl.gz"
+    tasks = _tasks(n_seeds=2, max_steps=10)
+    first = run_sweep(tasks[:3], workers=1, results=results, show_progress=False)
+    written = results.read_bytes()
+    members = written.count(b"\x1f\x8b\x08\x00\x00\x00\x00\x00\x02")  # gzip.compress(..., mtime=0)
+    assert members == 3 and gzip.decompress(written).decode().splitlines() == [json.dumps(x) for x in first]
+    # a writer killed mid-member: the torn member is cut off, the complete ones stay as they were
+    torn = gzip.compress(b'{"schema": "swarm-eval-episode/1", "key": "torn"}\n', mtime=0)
+    with results.open("ab") as handle:
+        handle.write(torn[: len(torn) // 2])
+    assert read_lines(results) == first and results.read_bytes() == written
+    lines = run_sweep(tasks, workers=1, results=results, resume=True, show_progress=False)
+    assert results.read_bytes().startswith(written)  # nothing already written is rewritten
+    assert [line["key"] for line in read_lines(results)] == [t.key for t in tasks]
+    assert lines[:3] == first
+
+
+def test_plain_and_gzip_results_hold_the_same_text(tmp_path):
+    lines = [{"schema": "swarm-eval-episode/1", "key": str(i), "values": list(range(i))} for i in range(5)]
+    for name in ("a.jsonl", "a.jsonl.gz"):
+        with LineWriter(tmp_path / name) as writer:
+            for line in lines:
+                writer.write(line)
+    plain = (tmp_path / "a.jsonl").read_bytes()
+    assert gzip.decompress((tmp_path / "a.jsonl.gz").read_bytes()) == plain
+    assert read_lines(tmp_path / "a.jsonl.gz") == read_lines(tmp_path / "a.jsonl") == lines
+    # one member for the whole file reads the same as one member per line
+    (tmp_path / "b.jsonl.gz").write_bytes(gzip.compress(plain, mtime=0))
+    assert read_lines(tmp_path / "b.jsonl.gz") == lines
+
+
+def test_a_gzip_results_file_that_is_not_gzip_is_refused(tmp_path):
+    bad = tmp_path / "bad.jsonl.gz"
+    bad.write_bytes(b'{"schema": "swarm-eval-episode/1"}\n')
+    with pytest.raises(ValueError, match="bad.jsonl.gz: not gzip data at byte 0"):
+        read_lines(bad)
+    inside = tmp_path / "inside.jsonl.gz"
+    inside.write_bytes(gzip.compress(b'{"schema": "swarm-eval-episode/1"}', mtime=0))
+    with pytest.raises(ValueError, match="inside.jsonl.gz: its gzip members end inside a line"):
+        read_lines(inside)
 
 
 @pytest.mark.slow

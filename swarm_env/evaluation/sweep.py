@@ -6,13 +6,21 @@ and settings, and the env seeded with the task's seed, so an episode's outcome d
 on the backend or on how many workers there are. Finished episodes are appended, one JSON line
 each, to the results file as they end; ``resume`` skips the tasks the file already holds. The
 report is computed from those lines (:mod:`swarm_env.evaluation.report`).
+
+A results file is plain text (``.jsonl``) or gzip (``.jsonl.gz``), told apart by its name. A
+``.gz`` file grows by one gzip member per line: the concatenation of members is itself a valid
+gzip file, so an append never touches the bytes already written, and a writer killed mid-member
+leaves every earlier line readable (:func:`read_lines` cuts the torn member off, as it cuts a
+torn plain line).
 """
 
 from __future__ import annotations
 
+import gzip
 import json
 import multiprocessing
 import os
+import zlib
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
@@ -28,6 +36,8 @@ from swarm_env.scenario import Scenario, load_scenario
 from swarm_env.validation import check_int
 
 LINE_SCHEMA = "swarm-eval-episode/1"
+#: Bytes of a ``.gz`` results file fed to the decompressor at a time.
+_CHUNK = 1 << 16
 
 
 @dataclass(frozen=True)
@@ -130,22 +140,27 @@ def build(name: str, scenario: Scenario, settings: dict[str, Any], wrapper: str 
     return wrap(controller, wrapper) if wrapper else controller
 
 
+def is_gzip(path: Path) -> bool:
+    """Whether the results file ``path`` is gzip (by its name: ``.gz``)."""
+    return path.suffix == ".gz"
+
+
 def read_lines(path: Path) -> list[dict[str, Any]]:
-    """The complete lines of a results file; an unterminated last line (a killed writer) is cut off.
+    """The complete lines of a results file (``.jsonl`` or ``.jsonl.gz``); a torn end (a killed writer) is cut off.
 
     Raises:
-        ValueError: a complete line that is not a swarm-eval-episode/1 JSON object.
+        ValueError: a complete line that is not a swarm-eval-episode/1 JSON object, or a ``.gz`` file
+            whose complete members do not end at a line end.
     """
     if not path.exists():
         return []
     if path.is_dir():
-        raise ValueError(f"results: {str(path)!r} is a directory, expected a .jsonl file")
-    data = path.read_bytes()
-    if data and not data.endswith(b"\n"):
-        cut = data.rfind(b"\n") + 1
-        with path.open("r+b") as handle:  # drop the torn line so appends start on a fresh one
+        raise ValueError(f"results: {str(path)!r} is a directory, expected a .jsonl or .jsonl.gz file")
+    raw = path.read_bytes()
+    data, cut = _gunzip(raw, path) if is_gzip(path) else _plain(raw)
+    if cut < len(raw):
+        with path.open("r+b") as handle:  # drop the torn end so appends start on a fresh line or member
             handle.truncate(cut)
-        data = data[:cut]
     lines = []
     for number, text in enumerate(data.decode().splitlines(), start=1):
         try:
@@ -156,6 +171,65 @@ def read_lines(path: Path) -> list[dict[str, Any]]:
             raise ValueError(f"results: {path}:{number}: expected a {LINE_SCHEMA} line")
         lines.append(line)
     return lines
+
+
+def _plain(raw: bytes) -> tuple[bytes, int]:
+    """The complete lines of plain text and where they end."""
+    cut = len(raw) if not raw or raw.endswith(b"\n") else raw.rfind(b"\n") + 1
+    return raw[:cut], cut
+
+
+def _gunzip(raw: bytes, path: Path) -> tuple[bytes, int]:
+    """The text of the complete gzip members of ``raw`` and where the last of them ends.
+
+    A member cut short (a killed writer) ends the readable part; a member that is not gzip data is an error.
+
+    Raises:
+        ValueError: bytes that are not gzip, or complete members whose text does not end with a newline.
+    """
+    view, parts, start = memoryview(raw), [], 0
+    while start < len(raw):
+        member, fed, text = zlib.decompressobj(wbits=16 + zlib.MAX_WBITS), start, []
+        try:
+            while not member.eof and fed < len(raw):  # chunks, so a file of many members reads in linear time
+                text.append(member.decompress(view[fed : fed + _CHUNK]))
+                fed = min(fed + _CHUNK, len(raw))
+        except zlib.error as err:
+            raise ValueError(f"results: {path}: not gzip data at byte {start} ({err})") from None
+        if not member.eof:
+            break
+        parts += text
+        start = fed - len(member.unused_data)
+    data = b"".join(parts)
+    if data and not data.endswith(b"\n"):
+        raise ValueError(f"results: {path}: its gzip members end inside a line")
+    return data, start
+
+
+class LineWriter:
+    """Appends results lines to a ``.jsonl`` file, or one gzip member per line to a ``.jsonl.gz`` file.
+
+    Each line is flushed as it is written, so a killed process loses at most the line it was writing.
+    """
+
+    def __init__(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._gzip = is_gzip(path)
+        self._handle = path.open("ab")
+
+    def write(self, line: dict[str, Any]) -> None:
+        data = (json.dumps(line) + "\n").encode()
+        self._handle.write(gzip.compress(data, mtime=0) if self._gzip else data)
+        self._handle.flush()
+
+    def close(self) -> None:
+        self._handle.close()
+
+    def __enter__(self) -> LineWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def _serial(tasks: list[EpisodeTask], workers: int) -> Iterator[dict[str, Any]]:
@@ -216,7 +290,7 @@ def run_sweep(
         workers: processes (default: every core); 1 runs in this process.
         backend: ``"process"`` (a local process pool) or ``"ray"`` (local Ray, or the cluster
             at ``ray_address``).
-        results: a ``.jsonl`` file; each finished episode is appended as it ends.
+        results: a ``.jsonl`` or ``.jsonl.gz`` file; each finished episode is appended as it ends.
         resume: skip the tasks ``results`` already holds (and use its lines for them).
         ray_address: address of a running Ray cluster.
         show_progress: ``None``: a bar with ETA on a terminal only.
@@ -250,19 +324,15 @@ def _drain(
     show_progress: bool | None,
 ) -> None:
     """Collect finished lines, appending each to ``results`` as it arrives."""
-    handle = None
-    if results is not None:
-        results.parent.mkdir(parents=True, exist_ok=True)
-        handle = results.open("a")
+    writer = LineWriter(results) if results is not None else None
     bar = tqdm(total=len(todo), unit="episode", disable=None if show_progress is None else not show_progress)
     try:
         for line in stream:
             done[line["key"]] = line
-            if handle is not None:
-                handle.write(json.dumps(line) + "\n")
-                handle.flush()
+            if writer is not None:
+                writer.write(line)
             bar.update(1)
     finally:
         bar.close()
-        if handle is not None:
-            handle.close()
+        if writer is not None:
+            writer.close()
