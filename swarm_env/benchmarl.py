@@ -1,6 +1,8 @@
 """The parking task for BenchMARL (extra ``benchmarl``), on the native TorchRL env.
 
-:class:`ParkingTask` has one member per built-in scenario; ``ParkingTask.THESIS.get_task()``
+:class:`ParkingTask` has one member per built-in scenario (entry-point group
+``swarm_env.scenarios``, so an installed package's scenarios are members too), named by the
+scenario in capitals; ``ParkingTask.THESIS.get_task()``
 builds a :class:`ParkingTaskClass` from defaults held here (BenchMARL would otherwise look
 for a YAML file in its own tree). Its environments are
 :class:`swarm_env.torchrl.BatchedParkingEnv`, batched natively (BenchMARL's ``n_envs_per_worker``
@@ -35,6 +37,7 @@ from benchmarl.environments.common import Task, TaskClass
 from torchrl.data import Composite
 from torchrl.envs import EnvBase
 
+from swarm_env.scenario import builtin_scenarios
 from swarm_env.torchrl import GROUP, BatchedParkingEnv
 
 
@@ -121,14 +124,8 @@ class ParkingTaskClass(TaskClass):
         return "swarm_env"
 
 
-class ParkingTask(Task):
-    """The built-in scenarios of :mod:`swarm_env` as BenchMARL tasks."""
-
-    CROWD = None
-    GAP = None
-    SWAP = None
-    THESIS = None
-    THREE_MOTIONS = None
+class _ParkingTasks(Task):
+    """The behaviour of the members of :class:`ParkingTask` (an enum without members, to derive from)."""
 
     @staticmethod
     def associated_class() -> type[ParkingTaskClass]:
@@ -137,7 +134,7 @@ class ParkingTask(Task):
 
     def default_config(self) -> dict[str, Any]:
         """The member's built-in scenario, with its own settings."""
-        return {"scenario": self.name.lower()}
+        return {"scenario": _SCENARIOS[self.name]}
 
     def get_task(self, config: dict[str, Any] | None = None) -> ParkingTaskClass:
         """The task; ``config`` defaults to :meth:`default_config` (no YAML file involved)."""
@@ -148,3 +145,10 @@ class ParkingTask(Task):
         if path is None:
             return self.get_task()
         return super().get_from_yaml(path)
+
+
+#: Member name -> built-in scenario name.
+_SCENARIOS = {name.upper(): name for name in builtin_scenarios()}
+
+ParkingTask = _ParkingTasks("ParkingTask", [(member, ()) for member in _SCENARIOS], module=__name__)
+ParkingTask.__doc__ = """The built-in scenarios of :mod:`swarm_env` as BenchMARL tasks: ``ParkingTask.THESIS``, ..."""

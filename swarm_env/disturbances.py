@@ -1,32 +1,32 @@
-"""Disturbance models of SPEC section 2: one class per kind, all in one registry.
+"""Disturbance models of SPEC section 2: one class per kind, each an entry point.
 
 A kind says how a step is displaced (the simulator) and how far it can be displaced (the
-controllers' ``D_M`` per motion and ``Sigma_D``). Everything that needs a kind asks the
-registry: :class:`Disturbance` (the scenario's record of kind, distribution and magnitudes),
-the simulator :func:`swarm_env.dynamics.disturbed_step`, the scenario loader and the CLI
-choices. Adding a kind is one subclass of :class:`DisturbanceModel` decorated with
-:func:`register_disturbance`.
+controllers' ``D_M`` per motion and ``Sigma_D``). Every kind, ours included, is an entry point
+of the group ``swarm_env.disturbances`` (``name = "module:Class"``, the name being the kind
+that scenarios and the CLI use). Everything that needs a kind asks :func:`disturbance_model`:
+:class:`Disturbance` (the scenario's record of kind, distribution and magnitudes), the
+simulator :func:`swarm_env.dynamics.disturbed_step`, the scenario loader and the CLI choices.
+Adding a kind is one subclass of :class:`DisturbanceModel` and one entry-point line.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import ClassVar
+from functools import cached_property
 
 import numpy as np
 
-from swarm_env.validation import check_choice, check_number
-
-#: Noise distributions of SPEC section 2: ``bounded`` (uniform in a disc) or ``gaussian``.
-DISTRIBUTIONS = ("bounded", "gaussian")
+from swarm_env.noise import NoiseDistribution, noise_distribution
+from swarm_env.plugins import Plugins, instance_of_subclass
+from swarm_env.validation import check_number
 
 
 class DisturbanceModel(ABC):
-    """One kind of disturbance. Instances hold no state; the magnitudes come as arguments."""
+    """One kind of disturbance. Instances hold no state; the magnitudes come as arguments.
 
-    kind: ClassVar[str]
-    """The name scenarios and the CLI use (``[disturbance] kind = "..."``)."""
+    Its name (``[disturbance] kind = "..."``) is that of its entry point.
+    """
 
     def active(self, magnitude: float, heading: float) -> bool:
         """Whether the simulator needs random numbers at all."""
@@ -53,55 +53,14 @@ class DisturbanceModel(ABC):
     def variance(self, magnitude: float, distribution: str, v: np.ndarray, dt: float) -> np.ndarray:
         """Per-motion, per-axis position variance ``Sigma_D`` added in one step, ``(M,)``.
 
-        Gaussian: ``(D_M / 3)^2`` (``magnitude`` is 3 sigma); a bounded disc of radius ``r``
-        has per-axis variance ``r^2 / 4``.
+        The noise distribution turns the bound into a variance (:meth:`NoiseDistribution.variance`):
+        gaussian ``(D_M / 3)^2`` (``magnitude`` is 3 sigma), bounded ``D_M^2 / 4`` (a disc).
         """
-        bound = self.displacement_bound(magnitude, v, dt)
-        if distribution == "gaussian":
-            return (bound / 3.0) ** 2
-        return bound**2 / 4.0
+        return noise_distribution(distribution).variance(self.displacement_bound(magnitude, v, dt))
 
 
-_MODELS: dict[str, DisturbanceModel] = {}
-
-
-def register_disturbance(cls: type[DisturbanceModel]) -> type[DisturbanceModel]:
-    """Class decorator: make ``cls.kind`` a disturbance kind of scenarios, env and CLI.
-
-    Raises:
-        ValueError: the kind is not a non-empty string, or is already registered.
-    """
-    kind = getattr(cls, "kind", None)
-    if not isinstance(kind, str) or not kind:
-        raise ValueError(f"{cls.__name__}.kind: expected a non-empty string, got {kind!r}")
-    if kind in _MODELS:
-        raise ValueError(f"{cls.__name__}.kind: {kind!r} is already registered by {type(_MODELS[kind]).__name__}")
-    _MODELS[kind] = cls()
-    return cls
-
-
-def disturbance_kinds() -> tuple[str, ...]:
-    """Registered kinds, in registration order (``"none"`` first)."""
-    return tuple(_MODELS)
-
-
-def disturbance_model(kind: str) -> DisturbanceModel:
-    """The model of ``kind``.
-
-    Raises:
-        ValueError: ``"disturbance.kind: unknown kind ..."`` naming the registered ones.
-    """
-    model = _MODELS.get(kind) if isinstance(kind, str) else None
-    if model is None:
-        raise ValueError(f"disturbance.kind: unknown kind {kind!r}; expected one of {disturbance_kinds()}")
-    return model
-
-
-@register_disturbance
 class NoDisturbance(DisturbanceModel):
     """The nominal step, eq. (8): no random numbers, no bounds."""
-
-    kind = "none"
 
     def active(self, magnitude: float, heading: float) -> bool:
         """Never: the magnitudes of a ``none`` disturbance are kept for the record only."""
@@ -116,14 +75,11 @@ class NoDisturbance(DisturbanceModel):
         return np.zeros_like(np.asarray(v, dtype=np.float64))
 
 
-@register_disturbance
 class MultiplicativeDisturbance(DisturbanceModel):
     """Eq. (5)/(6): ``p+ = p + (1 + d1) Delta + d2 Delta_perp``, relative to the nominal move.
 
     A motion that does not translate (``v = 0``) is never displaced: spinning is always safe.
     """
-
-    kind = "multiplicative"
 
     def displace(self, poses: np.ndarray, nominal: np.ndarray, d: np.ndarray, dt: float) -> np.ndarray:
         """Nominal displacement scaled by ``1 + d1`` plus ``d2`` times its 90-degree rotation."""
@@ -136,11 +92,8 @@ class MultiplicativeDisturbance(DisturbanceModel):
         return magnitude * np.abs(np.asarray(v, dtype=np.float64)) * dt
 
 
-@register_disturbance
 class AdditiveDisturbance(DisturbanceModel):
     """Eq. (7): ``p+ = p + Delta + T d``, an external push (m/s) present in every motion."""
-
-    kind = "additive"
 
     def displace(self, poses: np.ndarray, nominal: np.ndarray, d: np.ndarray, dt: float) -> np.ndarray:
         """Nominal positions pushed by ``T d``."""
@@ -151,6 +104,29 @@ class AdditiveDisturbance(DisturbanceModel):
         return np.full_like(np.asarray(v, dtype=np.float64), magnitude * dt)
 
 
+DISTURBANCES: Plugins[DisturbanceModel] = Plugins(
+    "swarm_env.disturbances",
+    "disturbance.kind",
+    "kind",
+    instance_of_subclass(DisturbanceModel),
+    "a DisturbanceModel subclass",
+)
+
+
+def disturbance_kinds() -> tuple[str, ...]:
+    """Registered kinds, sorted (nothing is imported)."""
+    return tuple(DISTURBANCES.names())
+
+
+def disturbance_model(kind: str) -> DisturbanceModel:
+    """The model registered as ``kind``.
+
+    Raises:
+        ValueError: ``"disturbance.kind: unknown kind ..."`` naming the registered ones.
+    """
+    return DISTURBANCES.load(kind)
+
+
 @dataclass(frozen=True)
 class Disturbance:
     """Disturbance acting on the simulated robots (SPEC section 2), as a scenario records it.
@@ -159,8 +135,10 @@ class Disturbance:
     methods here delegate to it with this record's magnitudes.
 
     Attributes:
-        kind: a registered kind: ``"none"``, ``"multiplicative"`` (eq. 5/6), ``"additive"`` (eq. 7).
-        distribution: ``"bounded"`` (uniform in a disc) or ``"gaussian"`` (std = magnitude / 3).
+        kind: a registered kind: ours are ``"none"``, ``"multiplicative"`` (eq. 5/6) and
+            ``"additive"`` (eq. 7).
+        distribution: a registered noise distribution (:mod:`swarm_env.noise`): ours are
+            ``"bounded"`` (uniform in a disc) and ``"gaussian"`` (std = magnitude / 3).
         magnitude: disc radius; relative for multiplicative, m/s for additive.
         heading: relative heading disturbance ``d3`` bound (uniform in ``[-heading, heading]``,
             or std ``heading / 3`` when gaussian); 0 disables it.
@@ -172,15 +150,20 @@ class Disturbance:
     heading: float = 0.0
 
     def __post_init__(self) -> None:
-        disturbance_model(self.kind)
-        check_choice("disturbance.distribution", self.distribution, DISTRIBUTIONS, noun="distribution")
+        # Resolving both plugins here validates the names (and caches them for the step).
+        _ = self.model, self.noise
         for name in ("magnitude", "heading"):
             check_number(f"disturbance.{name}", getattr(self, name))
 
-    @property
+    @cached_property
     def model(self) -> DisturbanceModel:
         """The registered model of :attr:`kind`."""
-        return _MODELS[self.kind]
+        return disturbance_model(self.kind)
+
+    @cached_property
+    def noise(self) -> NoiseDistribution:
+        """The registered distribution of :attr:`distribution`."""
+        return noise_distribution(self.distribution)
 
     @property
     def active(self) -> bool:

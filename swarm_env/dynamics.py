@@ -12,11 +12,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-# Disturbance is re-exported: scenarios, tests and users have always imported it from here.
-from swarm_env.disturbances import DISTRIBUTIONS, Disturbance
+# Disturbance is re-exported: scenarios, tests and users import it from here.
+from swarm_env.disturbances import Disturbance
+from swarm_env.noise import noise_distribution
 
 __all__ = [
-    "DISTRIBUTIONS",
     "Disturbance",
     "Increments",
     "Stepper",
@@ -193,16 +193,12 @@ def step(poses: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> np.n
 def draw_noise(rng: np.random.Generator, shape: tuple[int, ...], distribution: str) -> np.ndarray:
     """Unit noise for ``shape`` robot-steps, ``shape + (3,)``: ``(d1, d2)`` and ``d3``.
 
-    Bounded: ``(d1, d2)`` uniform in the unit disc, ``d3`` uniform in ``[-1, 1]``.
-    Gaussian: three independent ``N(0, 1/9)`` values (so that ``magnitude`` is 3 sigma).
-    Scaling by the magnitudes happens in :func:`disturbed_step`.
+    The registered distribution draws it (:meth:`swarm_env.noise.NoiseDistribution.draw`):
+    bounded, ``(d1, d2)`` uniform in the unit disc and ``d3`` uniform in ``[-1, 1]``; gaussian,
+    three independent ``N(0, 1/9)`` values (so that ``magnitude`` is 3 sigma). Scaling by the
+    magnitudes happens in :func:`disturbed_step`.
     """
-    if distribution == "gaussian":
-        return rng.standard_normal(shape + (3,)) / 3.0
-    u = rng.random(shape + (3,))
-    radius = np.sqrt(u[..., 0])
-    angle = 2.0 * np.pi * u[..., 1]
-    return np.stack([radius * np.cos(angle), radius * np.sin(angle), 2.0 * u[..., 2] - 1.0], axis=-1)
+    return noise_distribution(distribution).draw(rng, shape)
 
 
 def disturbed_step(

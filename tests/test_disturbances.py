@@ -1,18 +1,18 @@
 """Disturbance models (SPEC section 2), one class per kind, against hand-derived numbers."""
 
+import textwrap
+
 import numpy as np
 import pytest
 
 from swarm_env import Disturbance, load_scenario
-from swarm_env import disturbances as dist
 from swarm_env.disturbances import (
+    DISTURBANCES,
     AdditiveDisturbance,
-    DisturbanceModel,
     MultiplicativeDisturbance,
     NoDisturbance,
     disturbance_kinds,
     disturbance_model,
-    register_disturbance,
 )
 from swarm_env.dynamics import disturbed_step, step
 
@@ -21,12 +21,15 @@ V = np.array([0.0, -0.17])
 DT = 0.1
 
 
-def test_the_three_kinds_of_spec_section_2_are_registered_none_first():
-    assert disturbance_kinds() == ("none", "multiplicative", "additive")
+def test_the_three_kinds_of_spec_section_2_are_entry_points():
+    assert disturbance_kinds() == ("additive", "multiplicative", "none")
     assert isinstance(disturbance_model("none"), NoDisturbance)
     assert isinstance(disturbance_model("multiplicative"), MultiplicativeDisturbance)
     assert isinstance(disturbance_model("additive"), AdditiveDisturbance)
-    with pytest.raises(ValueError, match=r"disturbance.kind: unknown kind 'wind'; expected one of \('none'"):
+    with pytest.raises(
+        ValueError,
+        match=r"disturbance.kind: unknown kind 'wind'; expected one of \['additive', 'multiplicative', 'none'\]",
+    ):
         disturbance_model("wind")
 
 
@@ -81,10 +84,14 @@ def test_the_record_delegates_to_its_kinds_model():
     np.testing.assert_array_equal(record.variance(V, DT), record.model.variance(0.4, "gaussian", V, DT))
 
 
-class _Steady(DisturbanceModel):
-    """A constant push of 0.2 m/s along +x, whatever the noise (a test kind)."""
+STEADY = """
+import numpy as np
 
-    kind = "steady"
+from swarm_env.disturbances import DisturbanceModel
+
+
+class Steady(DisturbanceModel):
+    \"\"\"A constant push of 0.2 m/s along +x, whatever the noise (a test kind).\"\"\"
 
     def displace(self, poses, nominal, d, dt):
         return nominal[..., :2] + np.array([0.2 * dt, 0.0])
@@ -93,26 +100,59 @@ class _Steady(DisturbanceModel):
         return np.full_like(np.asarray(v, dtype=np.float64), magnitude * dt)
 
 
-def test_a_new_kind_is_one_class(monkeypatch):
-    monkeypatch.setattr(dist, "_MODELS", dict(dist._MODELS))  # the registration ends with the test
-    register_disturbance(_Steady)
-    assert disturbance_kinds()[-1] == "steady"
+class NotAModel:
+    pass
+"""
+
+
+def _install(root, name, entry_points):
+    """A throwaway distribution ``name`` on ``sys.path``: a module and its entry points (as pip would leave them)."""
+    info = root / f"{name}-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(textwrap.dedent(entry_points))
+
+
+@pytest.fixture
+def steady(tmp_path, monkeypatch):
+    """A package declaring the kind ``steady`` (and a bad entry point ``hollow``), installed for one test."""
+    (tmp_path / "acme_steady.py").write_text(STEADY)
+    _install(
+        tmp_path,
+        "acme_steady",
+        """
+        [swarm_env.disturbances]
+        steady = acme_steady:Steady
+        hollow = acme_steady:NotAModel
+        """,
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    DISTURBANCES.refresh()
+    yield tmp_path
+    monkeypatch.undo()
+    DISTURBANCES.refresh()
+
+
+def test_a_new_kind_is_one_class_and_one_entry_point(steady):
+    assert "steady" in disturbance_kinds()
     # The scenario loader, the simulator and the controllers' bound all see it.
     scenario = load_scenario("thesis").with_overrides(disturbance="steady", magnitude=0.2)
-    assert isinstance(scenario.disturbance.model, _Steady)
+    assert type(scenario.disturbance.model).__name__ == "Steady"
     np.testing.assert_allclose(scenario.disturbance.displacement_bound(scenario.robot.v, scenario.dt), [0.02, 0.02])
     poses = scenario.starts
     v, omega = scenario.robot.v[[1, 0, 1]], scenario.robot.omega[[1, 0, 1]]
     moved = disturbed_step(poses, v, omega, scenario.dt, scenario.disturbance, np.zeros((3, 3)))
     nominal = step(poses, v, omega, scenario.dt)
     np.testing.assert_allclose(moved[:, :2] - nominal[:, :2], [[0.02, 0.0]] * 3, atol=1e-15)
-    with pytest.raises(ValueError, match="'steady' is already registered by _Steady"):
-        register_disturbance(_Steady)
 
 
-def test_a_kind_must_be_named():
-    class Nameless(MultiplicativeDisturbance):
-        kind = ""
+def test_an_entry_point_that_is_no_model_is_refused_naming_it(steady):
+    with pytest.raises(ValueError, match="disturbance.kind: entry point 'hollow' = 'acme_steady:NotAModel' is not a"):
+        Disturbance("hollow")
 
-    with pytest.raises(ValueError, match="Nameless.kind: expected a non-empty string"):
-        register_disturbance(Nameless)
+
+def test_a_kind_claimed_twice_is_refused_naming_both_packages(steady):
+    _install(steady, "acme_twice", "[swarm_env.disturbances]\nadditive = acme_steady:Steady\n")
+    DISTURBANCES.refresh()
+    with pytest.raises(ValueError, match=r"'additive' is registered twice, by .*acme_twice.* and .*swarm_env"):
+        disturbance_model("additive")

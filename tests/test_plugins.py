@@ -117,14 +117,16 @@ def test_a_plugin_table_in_a_scenario_file_validates(site, tmp_path):
     proc = _swarm_eval(site, "--controller", "spin", "--scenario", str(bad), "--max-steps", "2")
     assert proc.returncode == 2
     assert "spin: unknown setting 'gian'; expected one of ['drive', 'gain']" in proc.stderr
-    # without the plugin installed, the same table is an unknown controller section of the file
-    plain = subprocess.run(
-        [sys.executable, "-c", f"import swarm_env; swarm_env.load_scenario({str(good)!r})"],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert plain.returncode != 0 and "controllers.spin: unknown key" in plain.stderr
+    # without the plugin installed, the file still loads (the scenario module knows no controller),
+    # and the same table is an unknown controller section where a controller is built from it
+    load = f"import swarm_env; scenario = swarm_env.load_scenario({str(good)!r})"
+    build = load + "; import swarm_env.evaluation as e; e.make_controller('greedy', scenario)"
+    plain = [
+        subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+        for code in (load, build)
+    ]
+    assert plain[0].returncode == 0, plain[0].stderr
+    assert plain[1].returncode != 0 and "controllers.spin: unknown key" in plain[1].stderr
 
 
 def load_thesis_toml():

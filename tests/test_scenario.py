@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swarm_env import builtin_scenarios, load_scenario, random_scenario
+from swarm_env.evaluation.registry import controller_class, make_controller, wrap
 from swarm_env.geometry import min_clearances
 from swarm_env.scenario import expand_scenarios, scenario_from_dict
 
@@ -129,7 +130,7 @@ BAD_INPUTS = [
     (("robot", "mass"), 1.0, "robot.mass", "unknown key"),
     (("obstacles", 0, "height"), 1.0, r"obstacles\[0\].height", "unknown key"),
     (("disturbance", "seed"), 3, "disturbance.seed", "unknown key"),
-    (("controllers", "lqr"), {"horizon": 3}, "controllers.lqr", "unknown key"),
+    (("controllers", "lqr"), 3, "controllers.lqr", "expected a table of settings"),
     (("robot", "motions"), [], "robot.motions", "non-empty"),
     (("robot", "motions"), [[-0.7, -1.0], [1.0, -1.0]], r"robot.motions\[0\]", "safe fallback"),
     (("robot", "motions", 1), [-1.7, -1.0], r"robot.motions\[1\]", r"\[-1, 1\]"),
@@ -148,6 +149,20 @@ def test_bad_scenario_file_raises_naming_file_field_and_problem(tmp_path, path, 
         load_scenario(file)
     with pytest.raises(ValueError, match=message):
         scenario_from_dict(raw, source=str(file))
+
+
+def test_a_controller_table_is_checked_where_controllers_are_built(tmp_path):
+    file = tmp_path / "bad.toml"
+    file.write_text(_toml(_set(_raw(), ("controllers", "lqr"), {"horizon": 3})))
+    # The file alone is valid: which controllers exist is not the scenario's business.
+    assert load_scenario(file).controller_settings("lqr") == {"horizon": 3}
+    message = r"bad.toml: controllers.lqr: unknown key; allowed keys are \[.*'nominal'.*'shield'"
+    with pytest.raises(ValueError, match=message):
+        make_controller("greedy", file)
+    with pytest.raises(ValueError, match=message):
+        make_controller("nominal", load_scenario(file))
+    with pytest.raises(ValueError, match=message):
+        wrap(controller_class("greedy")(file), "shield")  # built without the registry
 
 
 def test_invalid_toml_and_unknown_names_are_clear(tmp_path):

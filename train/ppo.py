@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from swarm_env.disturbances import disturbance_kinds
 from swarm_env.evaluation.flags import add_dataclass_arguments, dataclass_from_args
+from swarm_env.noise import distribution_names
 from swarm_env.scenario import Scenario, load_scenario
 from swarm_env.validation import check_choice, check_int, check_number
 
@@ -58,7 +59,6 @@ Algorithm = Literal["ppo", "maskable-ppo"]
 Curriculum = Literal["none", "random"]
 ALGORITHMS: tuple[str, ...] = typing.get_args(Algorithm)
 CURRICULA: tuple[str, ...] = typing.get_args(Curriculum)
-DISTRIBUTIONS = ("bounded", "gaussian")
 
 #: Top-level modules of the ``rl`` extra, and how to install it (torch's CPU wheel first).
 RL_MODULES = ("torch", "stable_baselines3", "sb3_contrib", "tensorboard")
@@ -93,7 +93,7 @@ class TrainSettings:
     """override the disturbance kind (none, multiplicative, additive, ...) in training and evaluation;
     unset: the scenario's"""
     distribution: str | None = None
-    """override the disturbance distribution (bounded, gaussian); unset: the scenario's"""
+    """override the disturbance's noise distribution (bounded, gaussian, ...); unset: the scenario's"""
     magnitude: float | None = None
     """override the disturbance magnitude; unset: the scenario's"""
     shield: bool = False
@@ -151,7 +151,7 @@ class TrainSettings:
         if self.disturbance is not None:
             check_choice("disturbance", self.disturbance, disturbance_kinds(), "kind")
         if self.distribution is not None:
-            check_choice("distribution", self.distribution, DISTRIBUTIONS)
+            check_choice("distribution", self.distribution, distribution_names())
         if not self.out:
             raise ValueError("out: an output directory is required, got ''")
         for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "eval_episodes"):

@@ -21,12 +21,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from swarm_env.disturbances import DISTRIBUTIONS, disturbance_kinds
+from swarm_env.disturbances import disturbance_kinds
 from swarm_env.evaluation import flags
 from swarm_env.evaluation.registry import GROUP, controller_class, controller_names, split_name
 from swarm_env.evaluation.report import SCHEMA_ALL, build_result, format_table
 from swarm_env.evaluation.runner import describe_disturbance, run_episode
 from swarm_env.evaluation.sweep import EpisodeTask, build, default_workers, grid, run_sweep
+from swarm_env.noise import distribution_names
 from swarm_env.scenario import expand_scenarios, load_scenario
 from swarm_env.validation import check_int, parse_int_range
 
@@ -122,7 +123,7 @@ def build_parser(controllers: list[str] | None = None) -> tuple[argparse.Argumen
         "may be a range A..B (seed=0..99: 100 layouts, one row) (default: thesis)",
     )
     parser.add_argument("--disturbance", choices=disturbance_kinds(), help="override the kind")
-    parser.add_argument("--distribution", choices=DISTRIBUTIONS, help="override the distribution")
+    parser.add_argument("--distribution", choices=distribution_names(), help="override the noise distribution")
     parser.add_argument("--magnitude", type=float, help="override the disturbance magnitude")
     parser.add_argument("--heading", type=float, help="override the heading disturbance d3")
     parser.add_argument("--episodes", type=int, default=1, help="number of episodes, seeds S, S+1, ... (default: 1)")

@@ -1,21 +1,26 @@
 """Controllers by name, found through package entry points (SPEC sections 5 and 7).
 
 Every controller, ours included, is an entry point of the group ``swarm_env.controllers``
-(``name = "module:Class"``) declared in its package's ``pyproject.toml``. The names are read
-from the installed metadata without importing anything; a class is imported only when its
-name is used. A controller whose class sets :attr:`~swarm_env.evaluation.controller.Controller.argument`
-takes a value after a colon (``ppo:PATH``), passed to its constructor under that keyword.
+(``name = "module:Class"``) declared in its package's ``pyproject.toml``; wrappers around any
+controller are entry points of ``swarm_env.wrappers``. The names are read from the installed
+metadata without importing anything; a class is imported only when its name is used
+(:class:`swarm_env.plugins.Plugins`). A controller whose class sets
+:attr:`~swarm_env.evaluation.controller.Controller.argument` takes a value after a colon
+(``ppo:PATH``), passed to its constructor under that keyword.
+
+A scenario's ``[controllers.NAME]`` tables are checked here, where controllers are built:
+each name must be a registered controller or wrapper.
 """
 
 from __future__ import annotations
 
-from functools import cache
-from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
 from typing import Any
 
 from swarm_env.evaluation.controller import Controller
-from swarm_env.scenario import Scenario
+from swarm_env.plugins import Plugins, subclass_of
+from swarm_env.scenario import Scenario, load_scenario
+from swarm_env.validation import check_table, errors_from
 
 GROUP = "swarm_env.controllers"
 #: Wrappers around any controller (``swarm-eval --shield`` wraps with the entry point ``shield``).
@@ -25,23 +30,32 @@ WRAPPER_GROUP = "swarm_env.wrappers"
 #: without the optional dependencies it needs).
 _INSTALL_HINTS = {"train": "pip install -e '.[rl]' (torch's CPU wheel first: pip install torch==2.13.0)"}
 
-
-@cache
-def _entry_points(group: str = GROUP) -> dict[str, EntryPoint]:
-    found = {}
-    for ep in sorted(entry_points(group=group), key=lambda ep: ep.name):
-        found.setdefault(ep.name, ep)
-    return found
+CONTROLLERS: Plugins[type[Controller]] = Plugins(
+    GROUP, "controller", "controller", subclass_of(Controller), "a Controller subclass", hints=_INSTALL_HINTS
+)
+WRAPPERS: Plugins[type[Controller]] = Plugins(
+    WRAPPER_GROUP, "wrapper", "wrapper", subclass_of(Controller), "a Controller subclass", hints=_INSTALL_HINTS
+)
 
 
 def controller_names() -> list[str]:
     """Every registered controller name, sorted (no module is imported)."""
-    return list(_entry_points())
+    return CONTROLLERS.names()
 
 
 def settings_sections() -> list[str]:
     """Names a scenario's ``[controllers.NAME]`` table may carry: every controller and wrapper."""
-    return sorted({*_entry_points(), *_entry_points(WRAPPER_GROUP)})
+    return sorted({*CONTROLLERS.names(), *WRAPPERS.names()})
+
+
+def check_settings_sections(scenario: Scenario) -> None:
+    """Every ``[controllers.NAME]`` table of ``scenario`` names a registered controller or wrapper.
+
+    Raises:
+        ValueError: ``"<source>: controllers.NAME: unknown key; allowed keys are [...]"``.
+    """
+    with errors_from(scenario.source):
+        check_table("controllers", scenario.controllers, settings_sections())
 
 
 def split_name(spec: str) -> tuple[str, str | None]:
@@ -58,44 +72,34 @@ def controller_class(spec: str) -> type[Controller]:
             imported (naming the missing package and how to install it).
     """
     name, _ = split_name(spec)
-    points = _entry_points()
-    if name not in points:
+    if name not in CONTROLLERS:
         raise ValueError(f"controller: unknown controller {name!r}; expected one of {controller_names()} or 'all'")
-    return _load(points, name)
+    return CONTROLLERS.load(name)
 
 
 def wrap(controller: Controller, name: str, **settings: Any) -> Controller:
     """``controller`` behind the wrapper registered as ``name`` (group ``swarm_env.wrappers``).
 
     Raises:
-        ValueError: an unknown wrapper, or one whose module cannot be imported.
+        ValueError: an unknown wrapper, one whose module cannot be imported, or a
+            ``[controllers.*]`` table of the scenario that names no controller or wrapper.
     """
-    points = _entry_points(WRAPPER_GROUP)
-    if name not in points:
-        raise ValueError(f"wrapper: unknown wrapper {name!r}; expected one of {sorted(points)}")
-    return _load(points, name)(controller, **settings)
-
-
-def _load(points: dict[str, EntryPoint], name: str) -> type[Controller]:
-    try:
-        cls = points[name].load()
-    except ModuleNotFoundError as err:
-        package = points[name].module.partition(".")[0]
-        hint = _INSTALL_HINTS.get(package, f"install the package that provides {points[name].value}")
-        raise ValueError(f"controller: {name!r} needs {err.name!r}, which is not installed; {hint}") from None
-    if not (isinstance(cls, type) and issubclass(cls, Controller)):
-        raise ValueError(f"controller: entry point {name!r} = {points[name].value!r} is not a Controller subclass")
-    return cls
+    check_settings_sections(controller.scenario)
+    return WRAPPERS.load(name)(controller, **settings)
 
 
 def make_controller(spec: str, scenario: Scenario | str | Path, **settings: Any) -> Controller:
     """Build the controller named by ``spec`` (``"nominal"``, ``"ppo:PATH"``, ...) for ``scenario``.
 
     Raises:
-        ValueError: an unknown name, a missing or unexpected ``:ARGUMENT``, or an invalid setting.
+        ValueError: an unknown name, a missing or unexpected ``:ARGUMENT``, a
+            ``[controllers.*]`` table of the scenario that names no controller or wrapper, or
+            an invalid setting.
     """
     name, argument = split_name(spec)
     cls = controller_class(name)
+    scenario = load_scenario(scenario)
+    check_settings_sections(scenario)
     if cls.argument is None:
         if argument is not None:
             raise ValueError(f"controller: {name!r} takes no argument, got {spec!r}")
