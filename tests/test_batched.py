@@ -9,7 +9,8 @@ from swarm_env import parking_v0
 from swarm_env.batched import NOISE_BLOCK, BatchedParking
 from swarm_env.geometry import obstacle_clearances, robot_clearances
 from swarm_env.scenario import load_scenario, scenario_from_dict
-from swarm_env.task import EPISODES_INNER, Measurements, Task, TaskSettings, _any_last, _min_last
+from swarm_env.task import EPISODES_INNER, Measurements, Task, TaskSettings
+from swarm_env.task.step import _any_last, _min_last
 
 THESIS = load_scenario("thesis")
 

@@ -1,34 +1,24 @@
-"""The parking task: settings, observation, global state, reward and episode end.
+"""One step of the parking task over a batch: measurements, observation, global state, reward, episode end.
 
 This module owns what a robot observes, what it is rewarded for and when an episode ends,
 for a batch of ``B`` episodes of ``N`` robots (``B = 1`` for the PettingZoo env). The
 simulator (:class:`swarm_env.batched.BatchedParking`) moves the robots and calls
-:class:`Task` once per step.
-
-The observation is described once, by the field tuples :data:`OWN_FIELDS`,
-:data:`NEIGHBOR_FIELDS` and :data:`OBSTACLE_FIELDS` (and the global state by
-:data:`STATE_FIELDS`): the index layout, the ``Box`` bounds and the table of the
-documentation page (:func:`observation_table`, in :class:`swarm_env.env.ParkingEnv`) are all
-derived from them.
+:class:`Task` once per step. The layout of what it computes is that of the field tuples
+(:mod:`swarm_env.task.fields`).
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, fields
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
-from gymnasium import spaces
 
 from swarm_env.geometry import DiscClearances
 from swarm_env.masks import ActionMasker
-from swarm_env.scenario import Scenario, load_scenario
-from swarm_env.validation import check_bool, check_choice, check_int, check_number
+from swarm_env.scenario import Scenario
+from swarm_env.task.fields import BLOCKS, STATE_FIELDS
+from swarm_env.task.settings import TaskSettings
 
-#: Keyword overrides forwarded to :meth:`Scenario.with_overrides`.
-SCENARIO_OVERRIDES = ("max_steps", "dt", "goal_tolerance", "disturbance", "distribution", "magnitude", "heading")
-COLLISION_MODES = ("terminate", "continue")
 #: Batch size from which the clearances are computed with the episode axis innermost.
 EPISODES_INNER = 16
 #: Up to this many clearances per step, collisions are found by a count (fast for tiny
@@ -37,285 +27,7 @@ SMALL_BATCH = 256
 #: Added to obstacle clearances (m) to sort them after the robots in one pass; clearances
 #: closer than its spacing (1e-10 m) may come in either order, a tie for any purpose.
 OBSTACLE_KEY = 1.0e6
-#: Gaussian noise enters the bounds at this many standard deviations (a 2-D draw beyond
-#: it has probability exp(-72), about 5e-32): the normal law has no finite bound.
-GAUSSIAN_SIGMAS = 12.0
 _ZERO = np.array(0.0)
-
-
-class Field(NamedTuple):
-    """One entry of an observation (or of the global state).
-
-    Attributes:
-        name: short identifier.
-        meaning: what the entry holds (Markdown, for the documentation table).
-        source: where the task takes it from: a block of the observation table (``cos``,
-            ``sin``, ``frame_x``, ``frame_y``, ``value``) or the constant ``present`` (1).
-        bound: the kind of range, a key of :meth:`ObservationBounds.range`.
-    """
-
-    name: str
-    meaning: str
-    source: str
-    bound: str
-
-
-#: The robot's own entries, first in every observation; the goal is the gathered column 0.
-OWN_FIELDS = (
-    Field("cos", "``cos(theta)`` of the robot's heading", "cos", "unit"),
-    Field("sin", "``sin(theta)``", "sin", "unit"),
-    Field("goal_x", "goal ``x`` in the robot frame (m)", "frame_x", "offset"),
-    Field("goal_y", "goal ``y`` in the robot frame (m)", "frame_y", "offset"),
-    Field("goal_distance", "distance to the goal ``|p - goal|`` (m)", "value", "distance"),
-)
-#: One slot per observed neighbour, nearest (smallest clearance) first.
-NEIGHBOR_FIELDS = (
-    Field("x", "neighbour ``j``: ``x`` in the robot frame (m)", "frame_x", "offset"),
-    Field("y", "neighbour ``j``: ``y`` in the robot frame (m)", "frame_y", "offset"),
-    Field(
-        "clearance",
-        "neighbour ``j``: clearance ``|p_i - p_j| - 2 R`` (m), negative = collision",
-        "value",
-        "robot_clearance",
-    ),
-    Field("present", "neighbour ``j`` present (1) or padding (0)", "present", "flag"),
-)
-#: One slot per observed obstacle, nearest surface first.
-OBSTACLE_FIELDS = (
-    Field("x", "obstacle ``k``: centre ``x`` in the robot frame (m)", "frame_x", "offset"),
-    Field("y", "obstacle ``k``: centre ``y`` in the robot frame (m)", "frame_y", "offset"),
-    Field(
-        "clearance",
-        "obstacle ``k``: clearance ``|p - c| - R_obs - R`` (m), negative = collision",
-        "value",
-        "obstacle_clearance",
-    ),
-    Field("present", "obstacle ``k`` present (1) or padding (0)", "present", "flag"),
-)
-#: The global state, per robot (robot-major: robot ``i`` holds entries ``6i .. 6i + 5``).
-STATE_FIELDS = (
-    Field("cos", "``cos(theta_i)``", "cos", "unit"),
-    Field("sin", "``sin(theta_i)``", "sin", "unit"),
-    Field("x", "``x_i``, world frame (m)", "x", "x"),
-    Field("y", "``y_i``, world frame (m)", "y", "y"),
-    Field("goal_x", "goal ``x`` of robot ``i``, world frame (m)", "goal_x", "x"),
-    Field("goal_y", "goal ``y`` of robot ``i``, world frame (m)", "goal_y", "y"),
-)
-#: Range of each bound kind as written in the documentation table.
-RANGE_TEXT = {
-    "unit": "[-1, 1]",
-    "offset": "[-L, L]",
-    "distance": "[0, L]",
-    "robot_clearance": "[-2R, L]",
-    "obstacle_clearance": "[-R_obs - R, L]",
-    "flag": "{0, 1}",
-    "x": "[x_lo, x_hi]",
-    "y": "[y_lo, y_hi]",
-}
-_BLOCKS = ("x", "y", "value", "frame_x", "frame_y", "cos", "sin")  # blocks of the observation table
-
-
-@dataclass(frozen=True)
-class TaskSettings:
-    """Observation, reward and episode-end settings shared by the env and the batched sim.
-
-    Attributes:
-        collision: ``"terminate"`` ends the episode for the team at the first collision;
-            ``"continue"`` lets robots overlap (no contact physics) and keeps penalising.
-        n_neighbors: other robots observed per robot (the nearest ones; padded).
-        n_obstacles_observed: obstacles observed per robot (the nearest surfaces; padded).
-        progress_weight: reward per unit of progress, progress being the decrease of the
-            distance to the goal in units of the largest displacement of one step ``a_1 T``.
-        park_bonus: reward on entering the goal tolerance; the same amount is taken back on
-            leaving it, so oscillating across the boundary earns nothing.
-        time_penalty: cost per step for each robot not parked (the team wants to finish).
-        collision_penalty: cost per step for each robot in collision (true geometry).
-        action_mask: put the allowed motions of every robot in the infos (``action_mask``,
-            ``int8`` of length ``M``; :mod:`swarm_env.masks`, SPEC section 10).
-    """
-
-    collision: str = "terminate"
-    n_neighbors: int = 3
-    n_obstacles_observed: int = 3
-    progress_weight: float = 1.0
-    park_bonus: float = 10.0
-    time_penalty: float = 0.01
-    collision_penalty: float = 20.0
-    action_mask: bool = False
-
-    def __post_init__(self) -> None:
-        check_choice("collision", self.collision, COLLISION_MODES)
-        check_bool("action_mask", self.action_mask)
-        for name in ("n_neighbors", "n_obstacles_observed"):
-            check_int(name, getattr(self, name), 0)
-        for name in ("progress_weight", "park_bonus", "time_penalty", "collision_penalty"):
-            check_number(name, getattr(self, name))
-
-    @property
-    def obs_dim(self) -> int:
-        """Length of the per-robot observation vector."""
-        return (
-            len(OWN_FIELDS) + len(NEIGHBOR_FIELDS) * self.n_neighbors + len(OBSTACLE_FIELDS) * self.n_obstacles_observed
-        )
-
-    def layout(self) -> tuple[tuple[Field, int | None], ...]:
-        """``(field, slot)`` of every observation index; ``slot`` is ``None`` for own fields.
-
-        Neighbour slots are ``0 .. n_neighbors - 1``, obstacle slots follow them.
-        """
-        own = [(f, None) for f in OWN_FIELDS]
-        neighbors = [(f, j) for j in range(self.n_neighbors) for f in NEIGHBOR_FIELDS]
-        obstacles = [(f, self.n_neighbors + k) for k in range(self.n_obstacles_observed) for f in OBSTACLE_FIELDS]
-        return tuple(own + neighbors + obstacles)
-
-
-_SETTING_NAMES = tuple(f.name for f in fields(TaskSettings))
-KNOWN_ARGUMENTS = ("max_cycles",) + SCENARIO_OVERRIDES + _SETTING_NAMES
-
-
-def resolve(scenario: str | Scenario, where: str, overrides: dict[str, Any]) -> tuple[Scenario, TaskSettings]:
-    """Scenario (after overrides) and task settings from the env's keyword arguments.
-
-    Args:
-        scenario: anything :func:`load_scenario` accepts.
-        where: name of the caller, for error messages.
-        overrides: ``max_steps`` (or PettingZoo's ``max_cycles``), the disturbance fields,
-            ``dt``, ``goal_tolerance`` and the fields of :class:`TaskSettings`.
-
-    Raises:
-        ValueError: an unknown argument, both ``max_steps`` and ``max_cycles``, or an
-            invalid value (named).
-    """
-    base = load_scenario(scenario)
-    for key in overrides:
-        if key not in KNOWN_ARGUMENTS:
-            raise ValueError(f"{where}: unknown argument {key!r}; expected one of {', '.join(KNOWN_ARGUMENTS)}")
-    scenario_kw = {k: v for k, v in overrides.items() if k in SCENARIO_OVERRIDES}
-    if "max_cycles" in overrides:
-        if "max_steps" in overrides:
-            raise ValueError(f"{where}: give max_steps or its alias max_cycles, not both")
-        scenario_kw["max_steps"] = overrides["max_cycles"]
-    resolved = base.with_overrides(**scenario_kw) if scenario_kw else base
-    settings = TaskSettings(**{k: v for k, v in overrides.items() if k in _SETTING_NAMES})
-    return resolved, settings
-
-
-# -- bounds ---------------------------------------------------------------------------------
-
-
-def step_reach(scenario: Scenario) -> float:
-    """Largest distance (m) a robot's centre can move in one step, disturbance included.
-
-    A step of eq. (8) is a chord of the motion's arc, at most ``|v| T`` long. The bounded
-    disturbances add at most their bound ``D`` (multiplicative: ``magnitude |v| T``;
-    additive: ``magnitude T``); a gaussian one is taken at :data:`GAUSSIAN_SIGMAS` standard
-    deviations, ``GAUSSIAN_SIGMAS / 3`` times its 3-sigma bound.
-    """
-    robot, disturbance = scenario.robot, scenario.disturbance
-    nominal = np.abs(robot.v) * scenario.dt
-    extra = disturbance.displacement_bound(robot.v, scenario.dt) if disturbance.active else np.zeros_like(nominal)
-    if disturbance.distribution == "gaussian":
-        extra = extra * (GAUSSIAN_SIGMAS / 3.0)
-    return float(np.max(nominal + extra))
-
-
-@dataclass(frozen=True)
-class ObservationBounds:
-    """The box every robot stays in during an episode, and the ranges derived from it.
-
-    Robots start inside the scenario's arena (grown to hold every start, goal and obstacle
-    centre) and move at most :func:`step_reach` per step, so within ``max_steps`` steps they
-    stay in the arena grown by the margin ``max_steps * step_reach`` (plus 1 mm and 0.1 %
-    for float32 rounding). Every position and offset an observation holds relates two
-    points of that box, so ``L`` is its diagonal.
-
-    Attributes:
-        x_lo, x_hi, y_lo, y_hi: the grown box (m).
-        robot_radius: ``R``.
-        max_obstacle_radius: largest ``R_obs`` (0 without obstacles).
-    """
-
-    x_lo: float
-    x_hi: float
-    y_lo: float
-    y_hi: float
-    robot_radius: float
-    max_obstacle_radius: float
-
-    @classmethod
-    def of(cls, scenario: Scenario) -> ObservationBounds:
-        """The bounds of ``scenario`` over episodes of ``scenario.max_steps`` steps."""
-        points = np.concatenate([scenario.starts[:, :2], scenario.goals, scenario.obstacle_centers.reshape(-1, 2)])
-        arena = np.array(scenario.arena, dtype=np.float64)
-        lo = np.minimum(points.min(axis=0), arena[[0, 2]])
-        hi = np.maximum(points.max(axis=0), arena[[1, 3]])
-        margin = scenario.max_steps * step_reach(scenario)
-        grow = margin + 1e-3 + 1e-3 * float(np.max(hi - lo) + 2 * margin)
-        radius = float(np.max(scenario.obstacle_radii)) if scenario.n_obstacles else 0.0
-        return cls(lo[0] - grow, hi[0] + grow, lo[1] - grow, hi[1] + grow, scenario.robot.radius, radius)
-
-    @property
-    def diagonal(self) -> float:
-        """``L``: the largest distance between two points of the box (m)."""
-        return math.hypot(self.x_hi - self.x_lo, self.y_hi - self.y_lo)
-
-    def range(self, kind: str) -> tuple[float, float]:
-        """``(low, high)`` of a :class:`Field` bound kind."""
-        big, r = self.diagonal, self.robot_radius
-        ranges = {
-            "unit": (-1.0, 1.0),
-            "offset": (-big, big),
-            "distance": (0.0, big),
-            "robot_clearance": (-2.0 * r, big),
-            "obstacle_clearance": (-self.max_obstacle_radius - r, big),
-            "flag": (0.0, 1.0),
-            "x": (self.x_lo, self.x_hi),
-            "y": (self.y_lo, self.y_hi),
-        }
-        return ranges[kind]
-
-    def box(self, kinds: list[str], shape: tuple[int, ...]) -> spaces.Box:
-        """A float32 ``Box`` of ``shape`` whose last axis holds entries of the given kinds."""
-        low, high = np.array([self.range(k) for k in kinds], dtype=np.float32).T
-        return spaces.Box(np.broadcast_to(low, shape), np.broadcast_to(high, shape), shape, np.float32)
-
-
-def observation_space(scenario: Scenario, settings: TaskSettings, shape: tuple[int, ...] = ()) -> spaces.Box:
-    """The observation ``Box`` of ``shape + (obs_dim,)``, finite bounds from :class:`ObservationBounds`."""
-    kinds = [f.bound for f, _ in settings.layout()]
-    return ObservationBounds.of(scenario).box(kinds, shape + (settings.obs_dim,))
-
-
-def state_space(scenario: Scenario) -> spaces.Box:
-    """The global state ``Box`` ``(6 N,)`` (layout :data:`STATE_FIELDS`, robot-major)."""
-    kinds = [f.bound for f in STATE_FIELDS] * scenario.n_robots
-    return ObservationBounds.of(scenario).box(kinds, (len(kinds),))
-
-
-def observation_table(settings: TaskSettings | None = None) -> str:
-    """The Markdown table (index, meaning, range) of the observation, from the field tuples."""
-    settings = settings or TaskSettings()
-    own, slot = len(OWN_FIELDS), len(NEIGHBOR_FIELDS)
-    rows = ["| index | meaning | range |", "|---|---|---|"]
-    rows += [f"| {i} | {f.meaning} | {RANGE_TEXT[f.bound]} |" for i, f in enumerate(OWN_FIELDS)]
-    for i, f in enumerate(NEIGHBOR_FIELDS):
-        where = " (``j = 0 .. n_neighbors - 1``)" if i == 0 else ""
-        rows.append(f"| {own + i} + {slot}j | {f.meaning}{where} | {RANGE_TEXT[f.bound]} |")
-    for i, f in enumerate(OBSTACLE_FIELDS):
-        where = " (``k < n_obstacles_observed``)" if i == 0 else ""
-        rows.append(f"| {own + i} + D + {len(OBSTACLE_FIELDS)}k | {f.meaning}{where} | {RANGE_TEXT[f.bound]} |")
-    return "\n".join(rows)
-
-
-def state_table() -> str:
-    """The Markdown table of the global state's per-robot entries, from :data:`STATE_FIELDS`."""
-    width = len(STATE_FIELDS)
-    rows = ["| index | meaning | range |", "|---|---|---|"]
-    rows += [f"| {width}i + {k} | {f.meaning} | {RANGE_TEXT[f.bound]} |" for k, f in enumerate(STATE_FIELDS)]
-    return "\n".join(rows)
-
-
-# -- measurements ---------------------------------------------------------------------------
 
 
 class Measurements(NamedTuple):
@@ -373,9 +85,6 @@ def _min_last(values: np.ndarray) -> np.ndarray:
 def _any_last(flags: np.ndarray) -> np.ndarray:
     """``flags.any(axis=-1)``; a count settles the usual none case (an axis reduction costs more)."""
     return flags.any(axis=-1) if np.count_nonzero(flags) else np.zeros(flags.shape[:-1], dtype=bool)
-
-
-# -- the task ------------------------------------------------------------------------------
 
 
 class Task:
@@ -495,22 +204,22 @@ class Task:
         """The flat float32 table and, from the field layout, the index of each observation entry."""
         n, width = self._n, 1 + len(self._picked)  # the goal, then the picked entities
         # One flat float32 table that the observation is taken from in one call: one block of
-        # (B, N, 1 + seen) per name of _BLOCKS, then a zero (padding) and a one (presence flags).
+        # (B, N, 1 + seen) per name of BLOCKS, then a zero (padding) and a one (presence flags).
         block = num_envs * n * width
-        self._table = np.zeros(len(_BLOCKS) * block + 2, dtype=np.float32)
+        self._table = np.zeros(len(BLOCKS) * block + 2, dtype=np.float32)
         self._table[-1] = 1.0
-        zero, one = len(_BLOCKS) * block, len(_BLOCKS) * block + 1
-        blocks = self._table[:zero].reshape(len(_BLOCKS), num_envs, n, width)
+        zero, one = len(BLOCKS) * block, len(BLOCKS) * block + 1
+        blocks = self._table[:zero].reshape(len(BLOCKS), num_envs, n, width)
         self._picked_block = blocks[:3]
-        self._frame_x, self._frame_y = blocks[_BLOCKS.index("frame_x")], blocks[_BLOCKS.index("frame_y")]
-        self._cos, self._sin = blocks[_BLOCKS.index("cos")], blocks[_BLOCKS.index("sin")]
+        self._frame_x, self._frame_y = blocks[BLOCKS.index("frame_x")], blocks[BLOCKS.index("frame_y")]
+        self._cos, self._sin = blocks[BLOCKS.index("cos")], blocks[BLOCKS.index("sin")]
         # The rotation multiplies (cos, sin) by (dx, dy), then by (dy, dx) (a reversed view):
         # two calls for the four products, each block a contiguous operand.
-        self._trig = blocks[_BLOCKS.index("cos") : _BLOCKS.index("sin") + 1]
+        self._trig = blocks[BLOCKS.index("cos") : BLOCKS.index("sin") + 1]
         self._offsets, self._swapped = blocks[:2], blocks[1::-1]
         self._products = np.empty_like(self._trig)
         self._cos_terms, self._sin_terms = self._products[0], self._products[1]
-        where = np.arange(zero).reshape(len(_BLOCKS), num_envs, n, width)  # table index of each block entry
+        where = np.arange(zero).reshape(len(BLOCKS), num_envs, n, width)  # table index of each block entry
         neighbors = self.settings.n_neighbors
         index = np.full((num_envs, n, self.settings.obs_dim), zero, dtype=np.int64)
         for i, (field, slot) in enumerate(self.settings.layout()):
@@ -521,7 +230,7 @@ class Task:
             else:
                 column = 1 + self.neighbors + slot - neighbors if slot - neighbors < self.obstacles else None
             if column is not None:  # else padding: the zero
-                index[..., i] = one if field.source == "present" else where[_BLOCKS.index(field.source), ..., column]
+                index[..., i] = one if field.source == "present" else where[BLOCKS.index(field.source), ..., column]
         self._observation_index = index
 
     def _build_reward(self) -> None:
