@@ -76,7 +76,8 @@ def draw_scene(
         ax: the matplotlib axes (not cleared here; call ``ax.clear()`` between frames).
         scenario: obstacles, goals, robot radius and arena.
         poses: ``(N, 3)`` robot poses.
-        trails: past poses, ``(T, N, >= 2)`` (e.g. the list of ``env.state()`` per step).
+        trails: past poses, ``(T, N, >= 2)`` (e.g. the list of ``env.poses`` per step; ``env.state()`` is
+            the flat global state, not the poses).
         references: tube centres ``(..., N, >= 2)`` (the tube MPC's references).
         tube_radius: radius ``R_M`` of the black tube circles around ``references``.
         predicted: predicted horizon ``(N, N_p + 1, >= 2)``, drawn dashed.

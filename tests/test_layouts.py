@@ -1,4 +1,4 @@
-"""Thesis-like layouts (issue 11 item 3): the seed's robots with obstacles drawn near their paths."""
+"""Thesis-like layouts: the seed's robots with obstacles drawn near their paths (generator thesis_like)."""
 
 import numpy as np
 import pytest

@@ -11,7 +11,7 @@ from swarm_env.evaluation.registry import controller_class, controller_names
 SUITE = [*builtin_scenarios(), "random:N=4,obstacles=2,seed=3"]
 
 
-def test_the_suite_has_what_issue_5_asks_for():
+def test_the_suite_holds_the_five_built_in_scenarios_each_described():
     names = builtin_scenarios()
     assert {"thesis", "swap", "gap", "crowd", "three_motions"} <= set(names)
     assert load_scenario("crowd").n_robots >= 6

@@ -4,7 +4,12 @@
   :class:`Plan`), its statistics and the safe fallback.
 - :mod:`~swarm_env.evaluation.registry`: controllers by name, from entry points of the group
   ``swarm_env.controllers``; it knows no controller itself.
-- :mod:`~swarm_env.evaluation.runner`: the closed-loop runner, metrics and the swarm-eval/1 JSON.
+  A scenario's ``[controllers.NAME]`` tables are checked there, where controllers are built.
+- :mod:`~swarm_env.evaluation.runner`: the closed-loop runner and the per-episode metrics.
+- :mod:`~swarm_env.evaluation.sweep`: the grid controllers x scenarios x seeds, serially, in a
+  process pool or on Ray, one JSON line per episode (``--results``, ``--resume``).
+- :mod:`~swarm_env.evaluation.report`: from episode lines to the swarm-eval/1 JSON and the tables.
+- :mod:`~swarm_env.evaluation.stats`: Wilson intervals for rates, bootstrap intervals for medians.
 - :mod:`~swarm_env.evaluation.plots`: figures and animations of episodes.
 - :mod:`~swarm_env.evaluation.flags`: command-line flags from settings dataclasses.
 - :mod:`~swarm_env.evaluation.cli`: the ``swarm-eval`` command.

@@ -50,24 +50,43 @@ def _add_settings_flags(group: argparse._ArgumentGroup, classes: dict[str, type]
         setting name -> the controllers that declare it (the ones a given flag is passed to).
     """
     owners: dict[str, list[str]] = {}
-    first: dict[str, type] = {}
     for name, cls in classes.items():
         argument = controller_class(name).argument
         for f in dataclasses.fields(cls):
             if f.name != argument:
                 owners.setdefault(f.name, []).append(name)
-                first.setdefault(f.name, cls)
-    for setting, cls in first.items():
-        options = flags.argument_options(cls, setting)
+    for setting in owners:
+        # A flag that one owner takes as one or more values does so for all: each owner's
+        # value is finished by flags.finish_value (a single value stays a number).
+        forms = [flags.argument_options(classes[name], setting) for name in owners[setting]]
+        options = next((o for o in forms if "nargs" in o), forms[0])
         options.pop("finish", None)
         defaults = "; ".join(
             f"{name}: {flags.describe_default(flags.field_default(classes[name], setting))}" for name in owners[setting]
         )
-        text = flags.field_docs(cls).get(setting, "")
+        text = _shared_help(setting, {name: classes[name] for name in owners[setting]})
         group.add_argument(
-            flags.flag_name(setting), dest=setting, default=None, help=f"{text} (default: {defaults})", **options
+            flags.flag_name(setting),
+            dest=setting,
+            default=None,
+            help=f"{text} (default: {defaults})".replace("%", "%%"),
+            **options,
         )
     return owners
+
+
+def _shared_help(setting: str, classes: dict[str, type]) -> str:
+    """The help of a flag that several controllers take: true for each of them.
+
+    One text when the controllers' field docstrings agree; else each text, labelled with the
+    controllers it describes (``[cbf] One step ... [nominal, robust] Prediction horizon ...``).
+    """
+    texts: dict[str, list[str]] = {}
+    for name, cls in classes.items():
+        texts.setdefault(flags.field_docs(cls).get(setting, ""), []).append(name)
+    if len(texts) == 1:
+        return next(iter(texts))
+    return " ".join(f"[{', '.join(names)}] {text}".strip() for text, names in texts.items())
 
 
 def _controller_names(text: str) -> list[str]:

@@ -92,9 +92,17 @@ def flag_name(name: str) -> str:
 
 
 def finish_value(cls: type, name: str, value: Any) -> Any:
-    """Turn what argparse parsed into the field's value (``nargs="+"`` lists into scalar or tuple)."""
+    """Turn what argparse parsed into the field's value (``nargs="+"`` lists into scalar or tuple).
+
+    A list for a field that takes one value (a flag shared with a field that takes several)
+    gives its single value; longer, it is passed on for the dataclass to reject.
+    """
+    if not isinstance(value, list):
+        return value
     finish = argument_options(cls, name).get("finish")
-    return finish(value) if finish is not None and isinstance(value, list) else value
+    if finish is not None:
+        return finish(value)
+    return value[0] if len(value) == 1 else value
 
 
 def field_default(cls: type, name: str) -> Any:
