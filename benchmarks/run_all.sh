@@ -15,6 +15,6 @@ fi
 .bench/bin/pip install -q -e '.[bench,rl,torchrl]'
 for script in env_throughput batched_throughput torchrl_throughput memory mpc_solve_time tube_solve_time \
   train_throughput sweep_throughput shield_overhead; do
-  echo "== benchmarks/${script}.py"
-  .bench/bin/python "benchmarks/${script}.py"
+  echo "== python -m benchmarks.${script}"
+  .bench/bin/python -m "benchmarks.${script}"
 done

@@ -1,4 +1,4 @@
-"""Teams of 12, 24, 48 and 96 robots (issue 14, SPEC 12): the centralised nominal MPC, ``distributed``, ``cbf``.
+"""Teams of 12, 24, 48 and 96 robots (SPEC 12): the centralised nominal MPC, ``distributed``, ``cbf``.
 
 Layouts: ``random:N=<N>,obstacles=<N/6>,seed=0..19``, the generator's default arena (16 m at
 ``N = 96``, six robots per 16 square metres at every size), one episode per layout through the
@@ -9,10 +9,14 @@ it runs fewer layouts for fewer steps: its rows are flagged and measure the step
 outcome. Step times are per team step (``Controller.act``), pooled over every step of every
 episode; the p95 budget is ``T = 100 ms``.
 
-Run (resumable, one JSON line per episode appended to ``--results``)::
+Resumable: one JSON line per episode appended to ``--results`` (default
+``OUT/<controllers>.jsonl.gz``, one file per invocation); the table ``OUT/scaling.md`` and the
+figure ``OUT/scaling.png`` come from every ``*.jsonl.gz`` in ``OUT`` and the CPU-time check
+``OUT/cpu.json``. ``OUT`` is ``results/scaling`` unless ``--out`` says otherwise. Run from the
+repository root::
 
-    python benchmarks/scaling.py [--controllers distributed,cbf,nominal] [--workers 2]
-    python benchmarks/scaling.py --report-only   # table and plot from the lines already there
+    python -m benchmarks.scaling [--controllers distributed,cbf,nominal] [--workers 2]
+    python -m benchmarks.scaling --report-only   # table and plot from the lines already there
 """
 
 from __future__ import annotations
@@ -38,7 +42,8 @@ from swarm_env.scenario import load_scenario  # noqa: E402
 SIZES = (12, 24, 48, 96)
 CONTROLLERS = ("nominal", "distributed", "cbf")
 BUDGET_MS = 100.0
-OUT = Path(__file__).resolve().parent.parent / "docs" / "scaling"
+#: The committed results, beside this benchmark in the repository.
+OUT = Path(__file__).resolve().parent.parent / "results" / "scaling"
 #: (controller, N) -> (layouts, step cap); the default is :data:`DEFAULT_RUN`.
 PLAN: dict[tuple[str, int], tuple[int, int]] = {("nominal", 48): (5, 200), ("nominal", 96): (3, 100)}
 DEFAULT_RUN = (20, 600)
@@ -46,7 +51,7 @@ DEFAULT_RUN = (20, 600)
 LONG_SIZES, LONG_CAP = (12, 24), 1500
 HEADER = """# Teams of 12 to 96 robots
 
-Written by `benchmarks/scaling.py` from the sweep lines in this folder (SPEC 12, issue 14).
+Written by `python -m benchmarks.scaling` from the sweep lines in this folder (SPEC 12).
 Layouts `random:N=<N>,obstacles=<N/6>,seed=0..19` (default arena, 16 m at N = 96), no
 disturbance, one episode per layout, **each episode capped** at the step cap below (success:
 every robot parked within it; *robots parked*: the mean share parked at the end). Step times
@@ -68,14 +73,23 @@ def cells() -> list[tuple[str, int, int, int]]:
     return capped + [(name, n, DEFAULT_RUN[0], LONG_CAP) for n in LONG_SIZES for name in CONTROLLERS]
 
 
-def run(controllers: list[str], workers: int, results: Path) -> None:
-    """Run every cell of ``controllers`` not yet in ``results``, capped runs first, smallest teams first."""
+def run(controllers: list[str], workers: int, results: Path, out: Path) -> None:
+    """Run every cell of ``controllers`` not yet in ``out``'s lines, capped runs first, smallest teams first."""
+    have = {line["key"] for line in read_folder(out)}
     for name, n, layouts, cap in cells():
         if name not in controllers:
             continue
         tasks = grid([name], [(f"N={n}", scenario_names(n, layouts))], [0], lambda _c: {}, {}, cap)
-        print(f"{name} N={n}: {layouts} layouts x {cap} steps", flush=True)
-        run_sweep(tasks, workers=workers, results=results, resume=True, show_progress=False)
+        todo = [task for task in tasks if task.key not in have]
+        print(f"{name} N={n}: {layouts} layouts x {cap} steps, {len(todo)} to run", flush=True)
+        if todo:
+            run_sweep(todo, workers=workers, results=results, resume=True, show_progress=False)
+
+
+def read_folder(out: Path) -> list[dict[str, Any]]:
+    """Every line of the results files (``*.jsonl``, ``*.jsonl.gz``) in ``out``."""
+    paths = sorted([*out.glob("*.jsonl"), *out.glob("*.jsonl.gz")])
+    return [line for path in paths for line in read_lines(path)]
 
 
 def cpu_check(controllers: list[str], steps: int, path: Path) -> None:
@@ -140,7 +154,7 @@ def _pct(rate: float, interval: list[float], count: int, n: int) -> str:
 
 
 def table(summaries: list[dict[str, Any]]) -> str:
-    """The Markdown table of docs/scaling/scaling.md."""
+    """The Markdown table of ``scaling.md``."""
     head = (
         "| controller | N | layouts | step cap | success [95 % CI] | collision [95 % CI] | robots parked | "
         "median step (ms) | p95 step (ms) | max step (ms) | time-limit steps | p95 CPU / wall, layout 0 (ms) |\n"
@@ -212,31 +226,34 @@ def _long(summaries: list[dict[str, Any]], name: str) -> list[dict[str, Any]]:
     return [s for s in summaries if s["controller"] == name and s["cap"] == LONG_CAP]
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> int:
+    """Run the cells not yet in the results (unless ``--report-only``), then write the table and the figure."""
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.scaling", description=__doc__.splitlines()[0])
     parser.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma list of controllers to run")
     parser.add_argument("--workers", type=int, default=2, help="episodes in parallel")
+    parser.add_argument("--out", type=Path, default=OUT, help="folder of the lines, cpu.json and the report")
     parser.add_argument(
-        "--results", type=Path, default=None, help="sweep lines (resumable; default docs/scaling/<controllers>.jsonl)"
+        "--results", type=Path, default=None, help="sweep lines (resumable; default OUT/<controllers>.jsonl.gz)"
     )
     parser.add_argument("--report-only", action="store_true", help="only write the table and the plot")
     parser.add_argument("--cpu-steps", type=int, default=150, help="steps of the CPU-time check (0: skip it)")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     controllers = [c for c in args.controllers.split(",") if c]
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
     if not args.report_only:
         # One file per invocation: concurrent invocations never append to the same file.
-        results = args.results or OUT / f"{'_'.join(controllers)}.jsonl"
-        run(controllers, args.workers, results)
+        results = args.results or out / f"{'_'.join(controllers)}.jsonl.gz"
+        run(controllers, args.workers, results, out)
         if args.cpu_steps:
-            cpu_check(controllers, args.cpu_steps, OUT / "cpu.json")
-    lines = [line for path in sorted(OUT.glob("*.jsonl")) for line in read_lines(path)]
-    summaries = rows(lines, _read_cpu(OUT / "cpu.json"))
-    OUT.mkdir(parents=True, exist_ok=True)
+            cpu_check(controllers, args.cpu_steps, out / "cpu.json")
+    summaries = rows(read_folder(out), _read_cpu(out / "cpu.json"))
     text = table(summaries)
-    (OUT / "scaling.md").write_text(HEADER + text)
-    plot(summaries, OUT / "scaling.png")
+    (out / "scaling.md").write_text(HEADER + text)
+    plot(summaries, out / "scaling.png")
     print(text)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.stats import norm
 
-from baselines.calibrate import CalibrationSettings, calibrate, main, plan_constraints
+from baselines.experiments.calibrate import CalibrationSettings, calibrate, main, plan_constraints
 from baselines.switching import StochasticMPC
 from swarm_env import load_scenario
 
@@ -70,3 +70,17 @@ def test_command_writes_the_schema(tmp_path, capsys):
     assert "| 0.2 | cantelli |" in capsys.readouterr().out
     assert main(["--epsilon", "0.6"]) == 2
     assert "epsilon: expected a probability in (0, 0.5), got 0.6" in capsys.readouterr().err
+
+
+def test_command_rebuilds_the_folder_with_both_quantiles(tmp_path, capsys):
+    args = ["--epsilon", "0.2", "--samples", "100", "--states", "3", "--episodes", "1", "--max-steps", "40"]
+    assert main([*args, "--out", str(tmp_path)]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        f"{q}.{ext}" for q in ("cantelli", "gaussian") for ext in ("json", "md", "png")
+    ]
+    for quantile in ("cantelli", "gaussian"):
+        report = json.loads((tmp_path / f"{quantile}.json").read_text())
+        assert report["settings"]["quantile"] == quantile and "out" not in report["settings"]
+        assert (tmp_path / f"{quantile}.md").read_text().splitlines()[2].startswith(f"| 0.2 | {quantile} |")
+    printed = capsys.readouterr().out
+    assert "| 0.2 | cantelli |" in printed and "| 0.2 | gaussian |" in printed

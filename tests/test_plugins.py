@@ -184,7 +184,7 @@ class Refuse:
             raise ModuleNotFoundError(f"No module named {name!r}", name=name)
 sys.meta_path.insert(0, Refuse())
 from swarm_env.evaluation.cli import main
-raise SystemExit(main(["--controller", "ppo:docs/rl/model.zip", "--max-steps", "2", "--no-progress"]))
+raise SystemExit(main(["--controller", "ppo:results/rl/model.zip", "--max-steps", "2", "--no-progress"]))
 """
 
 

@@ -1,10 +1,11 @@
 """swarm-thesis, run as a user runs it (short episodes): files, intervals, verdicts, caps, resume."""
 
+import gzip
 import json
 import subprocess
 import sys
 
-from baselines.thesis import BEYOND, EXPERIMENTS
+from baselines.experiments.thesis import BEYOND, EXPERIMENTS
 from swarm_env.evaluation.stats import wilson_interval
 
 SEEDS, LAYOUTS, CAP = 5, 5, 30
@@ -12,7 +13,8 @@ SEEDS, LAYOUTS, CAP = 5, 5, 30
 
 def _thesis(out, *extra):
     return subprocess.run(
-        [sys.executable, "-m", "baselines.thesis", "--out", str(out), "--seeds", str(SEEDS), "--layouts", str(LAYOUTS)]
+        [sys.executable, "-m", "baselines.experiments.thesis", "--out", str(out), "--seeds", str(SEEDS)]
+        + ["--layouts", str(LAYOUTS)]
         + ["--max-steps", str(CAP), "--quiet", *extra],
         capture_output=True,
         text=True,
@@ -62,17 +64,22 @@ def test_swarm_thesis_writes_intervals_verdicts_and_resumes(tmp_path):
     }
     stochastic = json.loads((out / "stochastic.json").read_text())
     assert stochastic["disturbance"]["distribution"] == "gaussian" and stochastic["settings"]["epsilon"] == 0.1
-    # one line per episode; --resume redoes none of them
-    lines = (out / "episodes.jsonl").read_text().splitlines()
+    # one line per episode, one gzip member each; --resume redoes none of them and rewrites no byte
+    written = (out / "episodes.jsonl.gz").read_bytes()
+    lines = gzip.decompress(written).decode().splitlines()
     assert len(lines) == 4 * (SEEDS + LAYOUTS) + 2 * (1 + LAYOUTS)  # four disturbed experiments, two not
+    reports = {path.name: path.read_text() for path in out.glob("*.json")}
     again = _thesis(out, "--resume")
     assert again.returncode == 0, again.stderr
-    assert (out / "episodes.jsonl").read_text().splitlines() == lines
+    assert (out / "episodes.jsonl.gz").read_bytes() == written
+    assert {path.name: path.read_text() for path in out.glob("*.json")} == reports  # rebuilt from the lines alone
+    runs = [json.loads(text) for text in (out / "runs.jsonl").read_text().splitlines()]
+    assert [r["episodes_run"] for r in runs] == [len(lines), 0] and runs[1]["resumed"] == len(lines)
 
 
 def test_swarm_thesis_rejects_bad_counts(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "baselines.thesis", "--out", str(tmp_path), "--seeds", "0"],
+        [sys.executable, "-m", "baselines.experiments.thesis", "--out", str(tmp_path), "--seeds", "0"],
         capture_output=True,
         text=True,
         check=False,

@@ -1,16 +1,21 @@
-"""Train BenchMARL MAPPO (or IPPO) on the parking task and save the policy for ``benchmarl:PATH``.
+"""``swarm-benchmarl``: train BenchMARL MAPPO (or IPPO) on the parking task and save the policy for ``benchmarl:PATH``.
 
 Read top to bottom: the settings dataclass (each field a ``--flag``, its docstring the help,
 :mod:`swarm_env.evaluation.flags`), the goal-feature transform, the learning-curve callback,
 the experiment, the export. Needs the ``benchmarl`` extra (torch's CPU wheel first)::
 
-    python -m train.benchmarl_run --algo mappo --scenario thesis --frames 1500000 --out runs/mappo
-    swarm-eval --controller benchmarl:runs/mappo/policy.pt --scenario thesis
+    swarm-benchmarl --evaluate          # the committed results/mappo: the MAPPO reference run, then its evaluation
+    swarm-benchmarl --evaluate-only     # the evaluation of the committed policy alone (resumable)
+    python -m train.benchmarl_run --frames 96 --n-envs 4 --frames-per-batch 48 --out /tmp/mappo
+    swarm-eval --controller benchmarl:results/mappo/policy.pt --scenario thesis
 
 Writes ``DIR/policy.pt`` (the shared actor, :mod:`train.benchmarl_policy`), ``DIR/settings.json``
 (these settings, the versions, wall time, the curve), ``DIR/learning_curve.csv`` and
-``DIR/learning_curve.png``; BenchMARL's own folder goes to ``DIR/benchmarl/``. torch runs on
-one thread (SPEC section 7). One "frame" is one step of one episode copy (N robot-steps).
+``DIR/learning_curve.png``; BenchMARL's own folder goes to ``DIR/benchmarl/``. ``DIR`` is
+``results/mappo`` unless ``--out`` says otherwise; the defaults are the reference run's.
+``--evaluate`` then runs the policy through the shared evaluator on the RL comparison's
+conditions (:func:`train.comparison.evaluate_mappo`). torch runs on one thread (SPEC section 7).
+One "frame" is one step of one episode copy (N robot-steps).
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ from swarm_env.evaluation.flags import add_dataclass_arguments, dataclass_from_a
 from swarm_env.torchrl import GROUP
 from swarm_env.validation import check_choice, check_int, check_number
 from train.benchmarl_policy import N_GOAL_FEATURES, SCHEMA, goal_features
+from train.comparison import evaluate_mappo
 
 Algorithm = Literal["mappo", "ippo"]
 ALGORITHMS = ("mappo", "ippo")
@@ -49,7 +55,7 @@ PACKAGES = ("benchmarl", "torchrl", "tensordict", "torch", "numpy", "swarm_env")
 class RunSettings:
     """Everything a BenchMARL run depends on; each field is a ``--flag`` (``_`` -> ``-``), its docstring the help."""
 
-    out: str
+    out: str = "results/mappo"
     """output directory: policy.pt, settings.json, learning_curve.csv/.png, benchmarl/"""
     algo: Algorithm = "mappo"
     """mappo (centralised critic on the env's state) or ippo (each robot's own observation)"""
@@ -303,24 +309,39 @@ def run(args: RunSettings) -> dict[str, Any]:
 
 def build_parser() -> argparse.ArgumentParser:
     """The flags of :class:`RunSettings`."""
-    parser = argparse.ArgumentParser(prog="python -m train.benchmarl_run", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="swarm-benchmarl", description=__doc__.splitlines()[0])
     add_dataclass_arguments(parser, RunSettings)
+    parser.add_argument(
+        "--evaluate",
+        action="store_true",
+        help="after training, evaluate OUT/policy.pt on the RL comparison's conditions into OUT (resumable)",
+    )
+    parser.add_argument(
+        "--evaluate-only", action="store_true", help="no training: evaluate the policy already at OUT/policy.pt"
+    )
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Command-line entry: parse, run, print where the policy went."""
+    """Command-line entry: parse, train (unless ``--evaluate-only``), evaluate when asked, print where things went."""
     parser = build_parser()
     ns = parser.parse_args(argv)
     try:
         args = dataclass_from_args(RunSettings, ns)
     except ValueError as err:
         parser.error(str(err))
-    record = run(args)
-    print(
-        f"{record['frames_done']} frames in {record['wall_time_s']} s; "
-        f"policy: {Path(args.out) / 'policy.pt'} (swarm-eval --controller benchmarl:{Path(args.out) / 'policy.pt'})"
-    )
+    policy = Path(args.out) / "policy.pt"
+    if not ns.evaluate_only:
+        record = run(args)
+        print(
+            f"{record['frames_done']} frames in {record['wall_time_s']} s; "
+            f"policy: {policy} (swarm-eval --controller benchmarl:{policy})"
+        )
+    if ns.evaluate or ns.evaluate_only:
+        if not policy.is_file():
+            parser.error(f"--evaluate-only: no policy at {str(policy)!r}; train one first")
+        for path in evaluate_mappo(policy, Path(args.out)):
+            print(f"evaluation: {path}")
     return 0
 
 

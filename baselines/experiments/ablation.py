@@ -1,22 +1,24 @@
-"""Robust-MPC ablation (issue 11 item 6): which half of the robust design stalls it?
+"""``swarm-ablation``: which half of the robust MPC's design stalls it?
 
 The robust MPC of section 3.2 changes two things against the nominal one: the worst-case stage
-cost (13) and the constraint tightening (14). This script runs each half alone, both together,
+cost (13) and the constraint tightening (14). This command runs each half alone, both together,
 with and without the geodesic terminal cost, and at longer horizons, under bounded
 multiplicative disturbances of magnitude 0.4, on the thesis layout (``--seeds`` disturbance
-seeds) and on ``--layouts`` generated thesis-like layouts (one seed each), through the sweep
-runner. Every finished episode is appended to ``OUT/episodes.jsonl`` and a rerun resumes from
-it, so the script can be stopped and continued; ``--report-only`` rewrites ``OUT/ablation.md``
-and ``OUT/ablation.png`` from the lines alone.
+seeds) and on generated thesis-like layouts (one seed each; how many: :attr:`Config.layouts`,
+or ``--layouts`` for every config), through the sweep runner. Every finished episode is appended to ``OUT/episodes.jsonl.gz`` and a rerun resumes
+from it, so the command can be stopped and continued; ``OUT/seconds.txt`` keeps the wall seconds
+per episode of each config as measured when it ran, and ``--report-only`` rewrites
+``OUT/ablation.md`` and ``OUT/ablation.png`` from the lines alone. ``OUT`` is
+``results/ablation`` unless ``--out`` says otherwise::
 
-    python docs/ablation/run_ablation.py --out docs/ablation            # every config, resumable
-    python docs/ablation/run_ablation.py --configs full,tightening_only  # a subset, in that order
+    swarm-ablation                                   # every config, resumable: the committed results/ablation
+    swarm-ablation --configs full,tightening_only    # a subset, in that order
+    python -m baselines.experiments.ablation --report-only
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,26 +26,31 @@ from typing import Any
 
 from swarm_env.evaluation.report import summarize
 from swarm_env.evaluation.stats import format_rate, rates_differ, wilson_interval
-from swarm_env.evaluation.sweep import EpisodeTask, read_lines, run_sweep
+from swarm_env.evaluation.sweep import EpisodeTask, LineWriter, read_lines, run_sweep
 from swarm_env.scenario import expand_scenarios
 
 DISTURBANCE = {"disturbance": "multiplicative", "distribution": "bounded", "magnitude": 0.4}
+#: Where the committed results lie (relative to the repository root, where the command runs).
+DEFAULT_OUT = Path("results/ablation")
 
 
 @dataclass(frozen=True)
 class Config:
-    """One robust-MPC variant: a label and the settings it runs with."""
+    """One robust-MPC variant: a label, the settings it runs with, and its generated layouts by default."""
 
     key: str
     text: str
     settings: dict[str, Any] = field(default_factory=dict)
+    #: Generated layouts unless ``--layouts`` says otherwise: the two halves against the full design on all of them,
+    #: the variants of horizon and terminal cost on the thesis layout alone (each costs up to 1.4 s an episode).
+    layouts: int = 0
 
 
 #: In the order they run (most telling first), so a stopped run has the main comparison.
 CONFIGS = (
-    Config("full", "full robust: cost (13) + tightening (14), N_p = 8", {}),
-    Config("tightening_only", "tightening (14), nominal cost (9), N_p = 8", {"cost": "nominal"}),
-    Config("cost_only", "worst-case cost (13), no tightening, N_p = 8", {"tightening": False}),
+    Config("full", "full robust: cost (13) + tightening (14), N_p = 8", {}, 100),
+    Config("tightening_only", "tightening (14), nominal cost (9), N_p = 8", {"cost": "nominal"}, 100),
+    Config("cost_only", "worst-case cost (13), no tightening, N_p = 8", {"tightening": False}, 100),
     Config("full_terminal", "full robust + terminal cost, N_p = 8", {"terminal_cost": True}),
     Config(
         "tightening_only_terminal",
@@ -65,6 +72,8 @@ CONFIGS = (
     ),
 )
 BY_KEY = {c.key: c for c in CONFIGS}
+#: The configs of the committed results (``--configs all`` adds the tightening-only runs at N_p = 12 and 16).
+DEFAULT_CONFIGS = tuple(k for k in BY_KEY if k not in ("tightening_only_h16", "tightening_only_h12"))
 
 
 def tasks_for(config: Config, seeds: int, layouts: int) -> list[EpisodeTask]:
@@ -175,26 +184,34 @@ def _figure(path: Path, counts: dict[tuple[str, str], dict[str, int]]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--out", type=Path, default=Path("docs/ablation"), help="output folder (default: docs/ablation)"
-    )
+    """Run the configs not yet in ``OUT/episodes.jsonl.gz`` (unless ``--report-only``), then write the report."""
+    parser = argparse.ArgumentParser(prog="swarm-ablation", description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: %(default)s)")
     parser.add_argument("--seeds", type=int, default=100, help="disturbance seeds on the thesis layout (default: 100)")
-    parser.add_argument("--layouts", type=int, default=100, help="generated thesis-like layouts (default: 100)")
-    parser.add_argument("--configs", default=",".join(BY_KEY), help="comma-separated config keys, run in that order")
+    parser.add_argument(
+        "--layouts",
+        type=int,
+        help="generated thesis-like layouts of every config (default: 100 for full, tightening_only and cost_only, "
+        "0 for the others)",
+    )
+    parser.add_argument(
+        "--configs",
+        default=",".join(DEFAULT_CONFIGS),
+        help="comma-separated config keys, run in that order, or 'all' (default: %(default)s)",
+    )
     parser.add_argument("--workers", type=int, help="processes (default: every core)")
-    parser.add_argument("--report-only", action="store_true", help="rewrite the report from episodes.jsonl only")
+    parser.add_argument("--report-only", action="store_true", help="rewrite the report from episodes.jsonl.gz only")
     parser.add_argument(
         "--reuse",
         type=Path,
-        help="another results file (e.g. swarm-thesis's episodes.jsonl) whose lines of the same tasks are taken as run",
+        help="another results file (e.g. swarm-thesis's episodes.jsonl.gz) whose lines of the same tasks count as run",
     )
     args = parser.parse_args(argv)
-    keys = [k for k in args.configs.split(",") if k]
+    keys = list(BY_KEY) if args.configs == "all" else [k for k in args.configs.split(",") if k]
     unknown = [k for k in keys if k not in BY_KEY]
     if unknown:
         parser.error(f"--configs: unknown {unknown}; expected some of {list(BY_KEY)}")
-    results = args.out / "episodes.jsonl"
+    results = args.out / "episodes.jsonl.gz"
     timing = args.out / "seconds.txt"  # wall seconds per episode of each config, as measured when it ran
     seconds = (
         dict((k, float(v)) for k, v in (line.split() for line in timing.read_text().splitlines()))
@@ -204,7 +221,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.report_only:
         args.out.mkdir(parents=True, exist_ok=True)
         for key in keys:
-            tasks = tasks_for(BY_KEY[key], args.seeds, args.layouts)
+            config = BY_KEY[key]
+            tasks = tasks_for(config, args.seeds, config.layouts if args.layouts is None else args.layouts)
             if args.reuse is not None:
                 _reuse(args.reuse, results, tasks)
             todo = len(tasks) - len({line["key"] for line in read_lines(results)} & {t.key for t in tasks})
@@ -224,10 +242,10 @@ def _reuse(source: Path, results: Path, tasks: list[EpisodeTask]) -> None:
     """Append to ``results`` the lines of ``source`` for ``tasks`` it lacks: same key, same episode, any run."""
     have = {line["key"] for line in read_lines(results)}
     wanted = {t.key for t in tasks} - have
-    with results.open("a") as handle:
+    with LineWriter(results) as writer:
         for line in read_lines(source):
             if line["key"] in wanted:
-                handle.write(json.dumps(line) + "\n")
+                writer.write(line)
                 wanted.discard(line["key"])
 
 
@@ -238,7 +256,7 @@ def _header(lines: list[dict[str, Any]]) -> str:
     text = [
         "# Robust MPC ablation: worst-case cost (13) and tightening (14), each alone",
         "",
-        "Generated by `docs/ablation/run_ablation.py` from `episodes.jsonl` (one line per episode; a rerun resumes). "
+        "Generated by `swarm-ablation` from `episodes.jsonl.gz` (one line per episode; a rerun resumes). "
         "Bounded multiplicative disturbance, magnitude 0.4, the seed's fig. 4 setting. Layouts: `thesis` (our "
         "layout, disturbance seeds 0..n-1) and `thesis_like` (generated layouts `thesis_like:seed=0..L-1`, seed 0 "
         "each). Rates are `k/n` with the Wilson 95 % interval. Success: every robot parked and no collision; "
@@ -249,7 +267,7 @@ def _header(lines: list[dict[str, Any]]) -> str:
         "Ran: " + "; ".join(f"{c.text} (`{c.key}`)" for c in ran) + ".",
     ]
     if missing:
-        text.append("Not run (compute budget, see the README section): " + "; ".join(c.text for c in missing) + ".")
+        text.append("Not run: " + "; ".join(c.text for c in missing) + ".")
     return "\n".join(text) + "\n\n![ablation](ablation.png)\n\n"
 
 

@@ -16,6 +16,13 @@ robot-step is far from every constraint. Here each constraint is measured where 
 
 Beside it, in closed loop: the share of robot-steps whose next true position violates a
 first-step constraint, over all robot-steps and over those whose first-step constraint was active.
+
+By default both quantiles run and each writes ``DIR/<quantile>.json`` (swarm-calibrate/1),
+``DIR/<quantile>.md`` (the table) and ``DIR/<quantile>.png`` into ``DIR = results/calibration``
+(``--out``); ``--json`` or ``--plot`` write one quantile's report to those files instead::
+
+    swarm-calibrate                                   # the committed results/calibration
+    swarm-calibrate --quantile gaussian --json cal.json --plot cal.png
 """
 
 from __future__ import annotations
@@ -25,11 +32,12 @@ import json
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 from scipy.stats import norm
 
+from baselines.experiments.calibrate_report import format_report, plot_report
 from baselines.switching import StochasticMPC
 from swarm_env.dynamics import disturbed_step, draw_noise
 from swarm_env.evaluation import flags
@@ -42,6 +50,10 @@ from swarm_env.validation import check_int, check_number, check_probability
 
 SCHEMA = "swarm-calibrate/1"
 EPSILONS = (0.01, 0.05, 0.1, 0.2, 0.3, 0.45)
+Quantile = Literal["cantelli", "gaussian"]
+QUANTILES: tuple[str, ...] = get_args(Quantile)
+#: Where the committed results lie (relative to the repository root, where the command runs).
+DEFAULT_OUT = Path("results/calibration")
 
 
 @dataclass(frozen=True)
@@ -53,11 +65,11 @@ class CalibrationSettings:
     multiplicative gaussian 0.4 (std D_M / 3)."""
     epsilon: tuple[float, ...] = EPSILONS
     """Allowed violation probabilities to calibrate, each in (0, 0.5)."""
-    quantile: Literal["cantelli", "gaussian"] = "cantelli"
+    quantile: Quantile = "cantelli"
     """Tightening quantile of the stochastic MPC: Cantelli (eq. 19) or the Gaussian quantile."""
     samples: int = 2000
     """Open-loop Monte Carlo samples per sampled state."""
-    states: int = 60
+    states: int = 200
     """Closed-loop states sampled per epsilon (evenly over the episodes' steps)."""
     episodes: int = 2
     """Closed-loop episodes per epsilon that give the states (seeds 0, 1, ...)."""
@@ -309,75 +321,54 @@ def calibrate(settings: CalibrationSettings) -> dict[str, Any]:
     }
 
 
-def format_report(report: dict[str, Any]) -> str:
-    """A markdown table of a calibration report."""
-    lines = [
-        "| epsilon | quantile | constraints | max P(violation) | mean P | active | active mean P | Gaussian model "
-        "| closed loop: violations / robot-steps | at active robot-steps |",
-        "|" + "---|" * 10,
-    ]
-    for r in report["results"]:
-        cl = r["closed_loop"]
-        lines.append(
-            f"| {r['epsilon']:g} | {r['quantile']} | {r['constraints']} | {_f(r['max_violation_probability'])} "
-            f"| {_f(r['mean_violation_probability'])} | {r['active_constraints']} "
-            f"| {_f(r['active_mean_violation_probability'])} | {_f(r['active_gaussian_model_probability'])} "
-            f"| {cl['violations']} / {cl['robot_steps']} | {cl['active_violations']} / {cl['active_robot_steps']} |"
-        )
-    return "\n".join(lines)
-
-
-def plot_report(report: dict[str, Any], path: str | Path) -> Path:
-    """Measured violation probabilities against ``epsilon``: the largest over all constraints, the mean
-    over active ones, and the Gaussian model's value for those, beside the design line ``P = epsilon``."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    results = report["results"]
-    eps = [r["epsilon"] for r in results]
-    fig = Figure(figsize=(5.2, 4.2), dpi=120)
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
-    ax.plot([0, max(eps)], [0, max(eps)], color="black", lw=0.8, label="design bound P = epsilon")
-    ax.plot(eps, [r["max_violation_probability"] for r in results], "o-", label="largest, all constraints")
-    active = [(r["epsilon"], r["active_mean_violation_probability"], r["active_gaussian_model_probability"])
-              for r in results if r["active_constraints"]]  # fmt: skip
-    if active:
-        e, measured, model = zip(*active, strict=True)
-        ax.plot(e, measured, "s--", label="mean over active constraints")
-        ax.plot(e, model, "x:", color="gray", label="Gaussian model, same constraints")
-    ax.set_xlabel("epsilon")
-    ax.set_ylabel("violation probability (Monte Carlo)")
-    ax.set_title(f"{report['scenario']}, {results[0]['quantile']} tightening, {results[0]['samples']} samples / state")
-    ax.grid(True, lw=0.3)
-    ax.legend(fontsize="small")
-    fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    return Path(path)
-
-
-def _f(x: float | None) -> str:
-    return "—" if x is None else f"{x:.4f}"
-
-
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="swarm-calibrate", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="swarm-calibrate", description=__doc__.splitlines()[0], conflict_handler="resolve"
+    )
     flags.add_dataclass_arguments(parser, CalibrationSettings)
+    parser.add_argument(
+        "--quantile",
+        choices=QUANTILES,
+        help="tightening quantile of the stochastic MPC: Cantelli (eq. 19) or the Gaussian quantile "
+        "(default: both into --out; cantelli with --json or --plot)",
+    )
+    parser.add_argument(
+        "--out", type=Path, default=DEFAULT_OUT, help="folder of the per-quantile files (default: %(default)s)"
+    )
     args = parser.parse_args(argv)
+    to_files = args.json is not None or args.plot is not None
+    quantiles = [args.quantile] if args.quantile else ["cantelli"] if to_files else list(QUANTILES)
     try:
-        settings = flags.dataclass_from_args(CalibrationSettings, args)
-        report = calibrate(settings)
+        runs = [_settings(args, quantile) for quantile in quantiles]
+        for settings in runs:
+            report = calibrate(settings)
+            table = format_report(report)
+            if to_files:
+                _write(report, table, settings.json, settings.plot, None)
+            else:
+                stem = args.out / settings.quantile
+                _write(report, table, f"{stem}.json", f"{stem}.png", f"{stem}.md")
+            print(table)
     except ValueError as err:
         print(f"swarm-calibrate: error: {err}", file=sys.stderr)
         return 2
-    if settings.json:
-        Path(settings.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(settings.json).write_text(json.dumps(report, indent=2) + "\n")
-    if settings.plot:
-        plot_report(report, settings.plot)
-    print(format_report(report))
     return 0
+
+
+def _settings(args: argparse.Namespace, quantile: str) -> CalibrationSettings:
+    """The settings of one quantile's run from the parsed flags."""
+    return flags.dataclass_from_args(CalibrationSettings, argparse.Namespace(**{**vars(args), "quantile": quantile}))
+
+
+def _write(report: dict[str, Any], table: str, json_path: str | None, plot: str | None, md: str | None) -> None:
+    """The report's JSON, figure and table, each where a path is given."""
+    if json_path is not None:
+        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(json_path).write_text(json.dumps(report, indent=2) + "\n")
+    if plot is not None:
+        plot_report(report, plot)
+    if md is not None:
+        Path(md).write_text(table + "\n")
 
 
 if __name__ == "__main__":
