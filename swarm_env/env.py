@@ -107,9 +107,9 @@ class ParkingEnv(ParallelEnv):
     Checked after every step, for the whole team (no robot leaves ``agents`` mid-episode):
 
     - terminated when every robot is parked at the same step;
-    - terminated at the first collision (true geometry, SPEC section 3) when
-      ``collision="terminate"`` (default); ``"continue"`` lets robots overlap (no contact
-      physics) and keeps penalising each step in collision;
+    - terminated at the first collision (true geometry at the sampling instants, SPEC
+      section 3) when ``collision="terminate"`` (default); ``"continue"`` lets robots
+      overlap (no contact physics) and keeps penalising each step in collision;
     - truncated after ``max_steps`` steps (default ``scenario.max_steps``; 1500 for thesis).
 
     After the end ``agents`` is empty; call ``reset()``. ``infos[agent]`` is
@@ -117,9 +117,11 @@ class ParkingEnv(ParallelEnv):
     the arrays fresh and writable at every step. With ``action_mask=True`` it also holds
     ``"action_mask"``: ``int8`` of length ``M``, 1 for the motions whose one-step worst-case
     position stays safe against the obstacles and against every neighbour's one-step
-    reachable set (:mod:`swarm_env.masks`; sound for simultaneous moves without
-    coordination; spinning always allowed under multiplicative noise), for PettingZoo's
-    ``TerminateIllegalWrapper``, TorchRL's ``use_mask=True`` and MaskablePPO.
+    reachable set (:mod:`swarm_env.masks`), for PettingZoo's ``TerminateIllegalWrapper``,
+    TorchRL's ``use_mask=True`` and MaskablePPO. Robots drawing from their masks at the same
+    time never collide, with no coordination, under no or bounded multiplicative disturbance
+    (spinning is then always allowed); under additive noise a robot with no safe motion may
+    spin anyway and nothing is guaranteed for that step.
 
     ## Arguments
 
