@@ -4,14 +4,12 @@ A package extends :mod:`swarm_env` by declaring ``name = "module:object"`` in a 
 ``pyproject.toml`` (``[project.entry-points."swarm_env.disturbances"]``); this project
 registers its own plugins the same way. The groups:
 
-==========================  ==============================================================
-``swarm_env.controllers``   a :class:`~swarm_env.evaluation.controller.Controller` subclass
-``swarm_env.wrappers``      a controller wrapper class (``swarm-eval --shield``)
-``swarm_env.disturbances``  a :class:`~swarm_env.disturbances.DisturbanceModel` subclass
-``swarm_env.distributions`` a :class:`~swarm_env.noise.NoiseDistribution` subclass
-``swarm_env.generators``    a :class:`~swarm_env.scenario.names.ScenarioGenerator`
-``swarm_env.scenarios``     a scenario file, ``"package:file.toml"``
-==========================  ==============================================================
+- ``swarm_env.controllers``: a :class:`~swarm_env.evaluation.controller.Controller` subclass;
+- ``swarm_env.wrappers``: a controller wrapper class (``swarm-eval --shield``);
+- ``swarm_env.disturbances``: a :class:`~swarm_env.disturbances.DisturbanceModel` subclass;
+- ``swarm_env.distributions``: a :class:`~swarm_env.noise.NoiseDistribution` subclass;
+- ``swarm_env.generators``: a :class:`~swarm_env.scenario.ScenarioGenerator`;
+- ``swarm_env.scenarios``: a scenario file, ``"package:file.toml"``.
 
 :class:`Plugins` lists the names of a group from the installed metadata without importing
 anything, imports an object only when its name is used, and rejects an unknown name with a
