@@ -42,7 +42,6 @@ from swarm_env.scenario import expand_scenarios, load_scenario
 DEFAULT_OUT = Path("results/rl")
 PPO_MODEL = "results/rl/model.zip"
 MASKABLE_MODEL = "results/rl/maskable/model.zip"
-MAPPO_MODEL = "results/mappo/policy.pt"
 MULTIPLICATIVE = {"disturbance": "multiplicative", "distribution": "bounded", "magnitude": 0.4}
 HELDOUT = "random:N=3,obstacles=2,seed=1000000000..1000000099"
 #: The report's rows, in order: controller names, ``+ shield`` where the shield wraps one.
@@ -100,6 +99,7 @@ class Sweep:
     seeds: tuple[int, ...] | None = None
 
     def file(self, folder: Path) -> Path:
+        """Where the sweep's lines go in ``folder``."""
         return folder / ".".join(filter(None, (self.condition, self.tag, "jsonl.gz")))
 
     def tasks(self, max_steps: int | None) -> list[EpisodeTask]:
