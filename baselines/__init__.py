@@ -1,8 +1,11 @@
-"""Reference controllers for swarm_env: the seed's four switching MPCs, the greedy law, the evaluator.
+"""Reference controllers for swarm_env: the seed's four switching MPCs, the baselines beyond it, the shield.
 
-``from baselines import NominalMPC, RobustMPC, StochasticMPC, TubeMPC, GreedyController``;
-each is built as ``Ctrl(scenario, **settings)`` and follows :class:`swarm_env.evaluation.controller.Controller`.
-Names load lazily, so importing the package does not import cvxpy.
+``from baselines import NominalMPC, RobustMPC, StochasticMPC, TubeMPC, CBFController, ...``;
+each controller is built as ``Ctrl(scenario, **settings)`` and follows
+:class:`swarm_env.evaluation.controller.Controller`; :class:`ShieldedController` wraps any of
+them. The switching engine underneath is public: :class:`SwitchingProblem` (the program's
+tables) and :func:`solve` (its exact joint optimum). Names load lazily, so importing the package
+does not import cvxpy.
 """
 
 from __future__ import annotations
@@ -11,13 +14,22 @@ import importlib
 from typing import Any
 
 _EXPORTS = {
+    "CBFController": "baselines.cbf",
+    "DistributedMPC": "baselines.distributed",
+    "GeodesicGuide": "baselines.guide",
     "GreedyController": "baselines.greedy",
-    "NominalMPC": "baselines.switching",
-    "RobustMPC": "baselines.switching",
-    "StochasticMPC": "baselines.switching",
+    "NominalMPC": "baselines.mpc",
+    "RandomController": "baselines.random_policy",
+    "RobustMPC": "baselines.mpc",
+    "Shield": "baselines.shield",
+    "ShieldedController": "baselines.shield",
+    "StochasticMPC": "baselines.mpc",
+    "Strategies": "baselines.strategies",
+    "SwitchingMPC": "baselines.mpc",
+    "SwitchingProblem": "baselines.problem",
     "TubeMPC": "baselines.tube",
     "reachable_set": "baselines.reachable",
-    "GeodesicGuide": "baselines.guide",
+    "solve": "baselines.search",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -11,26 +11,31 @@ for every robot-obstacle and robot-robot pair. ``h`` is the polytope clearance o
 nominal next position less the disturbance bound ``D_M`` of the chosen motions (of both robots
 for a pair): the true next clearance then keeps ``h(x+) >= (1 - gamma) h(x) >= 0``.
 
-The joint problem is the switching engine's with a one-step table (row ``m``: motion ``m``),
-the cost ``DeltaV``, and the barrier condition as a state-dependent right-hand side
-(:meth:`SwitchingMPC.pair_offset`), so coupled robots are solved jointly and exactly by its
-coupled-group search. Spinning keeps ``h(x+) = h(x)``, feasible whenever ``h(x) >= 0``:
-under no or multiplicative disturbance the all-spin motion is always a certificate, and the
-fallback. Robots that block each other spin forever (no liveness): a deadlock, counted as a
-time-out by the evaluator.
+The joint problem is a :class:`~baselines.problem.SwitchingProblem` with a one-step table
+(row ``m``: motion ``m``), the cost ``DeltaV``, and the barrier condition as a state-dependent
+right-hand side (the ``pair_offsets`` of :func:`baselines.search.solve`), so coupled robots are
+solved jointly and exactly by the engine's coupled-group search. Spinning keeps
+``h(x+) = h(x)``, feasible whenever ``h(x) >= 0``: under no or multiplicative disturbance the
+all-spin motion is always a certificate, and the fallback. Robots that block each other spin
+forever (no liveness): a deadlock, counted as a time-out by the evaluator.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from baselines.auxiliary import SwitchedAffine, rotated_coordinates
-from baselines.strategies import BallMargin, BallPropagation, Margin, Propagation, StageCost
-from baselines.switching import _PRUNE_TOL, SwitchingMPC, SwitchingSettings, _per_motion
-from swarm_env.evaluation.controller import Plan
+from baselines.mpc import group_solver
+from baselines.problem import PRUNE_TOL, SwitchingProblem, first_motion_table
+from baselines.search import solve
+from baselines.settings import SwitchingSettings
+from baselines.strategies import BallMargin, BallPropagation, StageCost, Strategies, per_motion
+from swarm_env.evaluation.controller import Controller, Plan, build_settings
 from swarm_env.geometry import polytope_margin
 from swarm_env.scenario import Scenario
 from swarm_env.validation import check_number
@@ -61,80 +66,93 @@ class CBFSettings(SwitchingSettings):
             check_number("disturbance_bound", self.disturbance_bound)
 
 
-class CBFController(SwitchingMPC):
+class CBFController(Controller):
     """Safety barrier certificates over the finite motions, solved jointly on the switching engine.
 
     Args:
         scenario: a :class:`Scenario`, a built-in name or a path.
         settings: :class:`CBFSettings` overrides.
+
+    Attributes:
+        problem: the one-step program: row ``m`` of its table is motion ``m``.
+        disturbance_bound: ``(M,)`` the ``D_M`` of each motion.
+        group_solver: the solver of the coupled groups (from ``settings.solver``).
     """
 
     name = "cbf"
     settings_class = CBFSettings
 
-    def strategies(self, scenario: Scenario, settings: CBFSettings) -> tuple[Propagation, StageCost, Margin]:
-        """The disturbance bound of the chosen motion tightens ``h(x+)`` (eq. 14 for one step)."""
-        self.disturbance_bound = _per_motion("disturbance_bound", settings.disturbance_bound, scenario, 1)
-        self.system = SwitchedAffine.from_robot(scenario.robot, scenario.dt)
-        self._offset = np.zeros((scenario.n_robots, scenario.n_robots))
-        self._poses = np.zeros((scenario.n_robots, 3))  # the poses of the step being solved
-        return BallPropagation(self.disturbance_bound), StageCost(), BallMargin()
+    def __init__(self, scenario: Scenario | str | Path, **settings: Any) -> None:
+        super().__init__(scenario)
+        sc = self.scenario
+        self.settings = build_settings(self.settings_class, self.name, sc, settings)
+        self.faces = self.settings.faces
+        # The disturbance bound of the chosen motion tightens h(x+) (eq. 14 for one step).
+        self.disturbance_bound = per_motion("disturbance_bound", self.settings.disturbance_bound, sc, 1)
+        design = Strategies(BallPropagation(self.disturbance_bound), StageCost(), BallMargin())
+        self.problem = SwitchingProblem(sc, self.settings, design, first_motion_table(sc.robot.n_motions, 1))
+        self.group_solver = group_solver(self.settings.solver)
+        self.system = SwitchedAffine.from_robot(sc.robot, sc.dt)
 
-    @staticmethod
-    def sequence_table(n_motions: int, horizon: int, blocking: int) -> np.ndarray:
-        """``(M, 1)``: one row per motion."""
-        return np.arange(n_motions, dtype=np.int64)[:, None]
-
-    def pair_offset(self, a: np.ndarray | int, b: np.ndarray | int) -> np.ndarray | float:
-        """``margin + (1 - gamma) h_ab(x)`` of the current step (m)."""
-        return self._offset[a, b]
-
-    def _clearances(self, poses: np.ndarray) -> np.ndarray:
+    def clearances(self, poses: np.ndarray) -> np.ndarray:
         """``h`` of every robot pair at ``poses``, ``(N, N)`` (the polytope clearance less ``margin``)."""
+        problem = self.problem
         p = poses[:, :2]
-        h = polytope_margin(p[:, None], p[None, :], self._pair_rho, self._normals)
-        if not self._symmetric:
+        h = polytope_margin(p[:, None], p[None, :], problem.pair_rho, problem.normals)
+        if not problem.symmetric:
             h = np.minimum(h, h.T)
         return h - self.settings.margin
 
     def obstacle_feasible(self, poses: np.ndarray, positions: np.ndarray) -> np.ndarray:
         """Motions of each robot that keep ``h(x+) >= (1 - gamma) h(x)`` for every obstacle, ``(N, M)``."""
-        sc = self.scenario
+        sc, problem = self.scenario, self.problem
         if sc.n_obstacles == 0:
             return np.ones(positions.shape[:2], dtype=bool)
-        centres, rho = sc.obstacle_centers[None, None], self._obstacle_rho[None, None]
-        now = polytope_margin(poses[:, None, :2], centres[0], rho[0], self._normals) - self.settings.margin  # (N, K)
-        nxt = polytope_margin(positions[:, :, 0, None, :], centres, rho, self._normals) - self.settings.margin
-        nxt = nxt - self._single_margin[None, :, 0, None]  # (N, M, K), less D_M of the motion
+        normals = problem.normals
+        centres, rho = sc.obstacle_centers[None, None], problem.obstacle_rho[None, None]
+        now = polytope_margin(poses[:, None, :2], centres[0], rho[0], normals) - self.settings.margin  # (N, K)
+        nxt = polytope_margin(positions[:, :, 0, None, :], centres, rho, normals) - self.settings.margin
+        nxt = nxt - problem.single_margin[None, :, 0, None]  # (N, M, K), less D_M of the motion
         return (nxt >= (1.0 - self.settings.gamma) * now[:, None, :]).all(axis=-1)
 
-    def coupled_pairs(self, positions: np.ndarray, feasible: np.ndarray) -> list[tuple[int, int]]:
+    def coupled_pairs(self, clearances: np.ndarray) -> list[tuple[int, int]]:
         """Pairs whose barrier condition some motions could break: ``gamma h < 2 (reach + D_M)``.
 
         ``h`` is 1-Lipschitz in the offset of the two positions, which moves by at most
         ``2 reach`` in one step, so a pair with ``gamma h(x) >= 2 reach + 2 max D_M`` keeps the
         condition whatever the two robots do.
+
+        Args:
+            clearances: ``(N, N)`` the pairs' ``h`` at the current poses (:meth:`clearances`).
         """
-        i, j = np.triu_indices(len(positions), k=1)
-        h = self._clearances(self._poses)[i, j]
-        keep = self.settings.gamma * h < 2.0 * (self._reach + self._single_max) + _PRUNE_TOL
+        i, j = np.triu_indices(len(clearances), k=1)
+        reach = self.problem.reach + self.problem.single_max
+        keep = self.settings.gamma * clearances[i, j] < 2.0 * reach + PRUNE_TOL
         return list(zip(i[keep].tolist(), j[keep].tolist(), strict=True))
 
     def plan(self, poses: np.ndarray) -> Plan:
         """The joint motion of least ``sum DeltaV`` keeping every barrier condition; spin when none."""
         poses = np.asarray(poses, dtype=np.float64)
         n = len(poses)
-        self._poses = poses
-        h = self._clearances(poses)
+        h = self.clearances(poses)
         # The pair row asks polytope_margin(x+) >= D_M(a) + D_M(b) + offset, i.e. h(x+) >= (1 - gamma) h(x).
-        self._offset = self.settings.margin + (1.0 - self.settings.gamma) * h
-        positions = self.predict(poses)  # (N, M, 1, 2)
+        offsets = self.settings.margin + (1.0 - self.settings.gamma) * h
+        positions = self.problem.predict(poses)  # (N, M, 1, 2)
         costs = self.system.delta_v(rotated_coordinates(poses, self.scenario.goals))  # (N, M)
         feasible = self.obstacle_feasible(poses, positions)
         deadline = time.perf_counter() + self.settings.time_limit
-        outcome = self.solve(positions, costs, feasible, deadline, "no motion keeping its obstacle certificates")
-        if isinstance(outcome, Plan):
-            return outcome
-        choice, status, info = outcome
-        cost = float(costs[np.arange(n), choice].sum())
-        return Plan(self.sequences[choice], cost, status, info=info)
+        solution = solve(
+            self.problem,
+            positions,
+            costs,
+            feasible,
+            deadline,
+            group_solver=self.group_solver,
+            pairs=self.coupled_pairs(h),
+            pair_offsets=offsets,
+            infeasible_reason="no motion keeping its obstacle certificates",
+        )
+        if solution.choice is None:
+            return Plan.fallback(n, self.settings.horizon, status=solution.status, **solution.info)
+        cost = float(costs[np.arange(n), solution.choice].sum())
+        return Plan(self.problem.sequences[solution.choice], cost, solution.status, info=solution.info)

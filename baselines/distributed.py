@@ -8,14 +8,9 @@ from typing import Any
 
 import numpy as np
 
-from baselines.switching import (
-    MAX_SEQUENCES,
-    NominalMPC,
-    RobustMPC,
-    StochasticMPC,
-    StochasticSettings,
-    SwitchingMPC,
-)
+from baselines.mpc import NominalMPC, RobustMPC, StochasticMPC, SwitchingMPC
+from baselines.problem import MAX_SEQUENCES, SwitchingProblem
+from baselines.settings import StochasticSettings
 from swarm_env.dynamics import step
 from swarm_env.evaluation.controller import SAFE_MOTION, Controller, Plan, build_settings
 from swarm_env.scenario import Scenario
@@ -96,6 +91,10 @@ class DistributedMPC(Controller):
     Args:
         scenario: a :class:`Scenario`, a built-in name or a path.
         settings: :class:`DistributedSettings` overrides.
+
+    Attributes:
+        problem: each robot's switching problem (the chosen strategy's), solved one robot at a time.
+        communication_radius: robots farther apart ignore each other (m).
     """
 
     name = "distributed"
@@ -104,19 +103,20 @@ class DistributedMPC(Controller):
     def __init__(self, scenario: Scenario | str | Path, **settings: Any) -> None:
         super().__init__(scenario)
         self.settings = build_settings(self.settings_class, self.name, self.scenario, settings)
-        self.engine = self._engine(self.settings)
-        engine = self.engine
+        self.faces = self.settings.faces
+        self.problem: SwitchingProblem = self._strategy(self.settings).problem
+        problem = self.problem
         # Two robots can meet within the horizon only when their reachable discs, grown by the
         # n-gon's circumradius and the largest pair margin, overlap; one more step of motion on
         # each side keeps every such pair in contact one step before it can meet.
-        step_reach = float(np.linalg.norm(engine._offsets[:, 0], axis=-1).max())
-        contact = 2 * (engine._reach + step_reach) + engine._pair_rho / engine._cos_half + float(engine._pair_max.max())
+        step_reach = float(np.linalg.norm(problem.offsets[:, 0], axis=-1).max())
+        contact = 2 * (problem.reach + step_reach) + problem.pair_rho / problem.cos_half + float(problem.pair_max.max())
         radius = self.settings.communication_radius
         self.communication_radius = contact if radius is None else radius
         self.reset()
 
-    def _engine(self, settings: DistributedSettings) -> SwitchingMPC:
-        """The switching controller of the chosen strategy, as the per-robot table builder."""
+    def _strategy(self, settings: DistributedSettings) -> SwitchingMPC:
+        """The switching MPC of the chosen strategy (its scenario table included), whose problem each robot solves."""
         shared = {
             k: getattr(settings, k)
             for k in ("horizon", "faces", "blocking", "prune", "terminal_cost", "terminal_weight", "guide_inflation")
@@ -159,10 +159,10 @@ class DistributedMPC(Controller):
     def plan(self, poses: np.ndarray) -> Plan:
         """One step of the protocol; ``info`` holds the rounds' re-solves and the robots spun by the last check."""
         poses = np.asarray(poses, dtype=np.float64)
-        engine = self.engine
-        positions = engine.predict(poses)  # (N, S, N_p, 2)
-        costs = engine.sequence_costs(positions)  # (N, S)
-        feasible = engine.obstacle_feasible(poses, positions)  # (N, S)
+        problem = self.problem
+        positions = problem.predict(poses)  # (N, S, N_p, 2)
+        costs = problem.sequence_costs(positions)  # (N, S)
+        feasible = problem.obstacle_feasible(poses, positions)  # (N, S)
         shifted = np.concatenate([self._plans[:, 1:], np.full((len(poses), 1), SAFE_MOTION)], axis=1)
         plans = shifted.copy()
         plan_positions = self._roll_out(poses, plans)
@@ -179,15 +179,15 @@ class DistributedMPC(Controller):
         if self.settings.rounds == "sequential":
             for i in order.tolist():
                 choice[i] = solve(i)
-                plans[i], plan_positions[i] = engine.sequences[choice[i]], positions[i, choice[i]]
+                plans[i], plan_positions[i] = problem.sequences[choice[i]], positions[i, choice[i]]
         else:
             for i in order.tolist():
                 choice[i] = solve(i)  # every robot sees last step's shifted plans only
-            plans, plan_positions = engine.sequences[choice], positions[np.arange(len(poses)), choice]
+            plans, plan_positions = problem.sequences[choice], positions[np.arange(len(poses)), choice]
             for i in order.tolist():
                 if not self._consistent(i, neighbours[i], plans, plan_positions):
                     choice[i] = solve(i)
-                    plans[i], plan_positions[i] = engine.sequences[choice[i]], positions[i, choice[i]]
+                    plans[i], plan_positions[i] = problem.sequences[choice[i]], positions[i, choice[i]]
                     resolved += 1
         spun = self._spin_unsafe(poses, plans, plan_positions, feasible, choice, neighbours)
         self._plans = plans
@@ -205,21 +205,21 @@ class DistributedMPC(Controller):
         plan_positions: np.ndarray,
     ) -> int:
         """Robot ``i``'s cheapest sequence that keeps its constraints against the neighbours' plans; spin if none."""
-        engine = self.engine
+        problem = self.problem
         candidates = np.flatnonzero(feasible[i])
         if not len(neighbours):
             return int(candidates[np.argmin(costs[i, candidates])]) if len(candidates) else 0
         # Cheapest first, in chunks: the pair check usually accepts one of the first few, so the
         # rest of the table is never checked. The stable sort keeps argmin's lowest-index tie rule.
         candidates = candidates[np.argsort(costs[i, candidates], kind="stable")]
-        unc = engine.propagation.propagate(plans[neighbours])[None]  # (1, J, N_p)
+        unc = problem.propagation.propagate(plans[neighbours])[None]  # (1, J, N_p)
         others = plan_positions[neighbours][None]  # (1, J, N_p, 2)
         start = 0
         for size in _CHUNKS:
             chunk = candidates[start : start + size]
             if not len(chunk):
                 break
-            ok = engine.pair_feasible(positions[i, chunk][:, None], engine.uncertainty[chunk][:, None], others, unc)
+            ok = problem.pair_feasible(positions[i, chunk][:, None], problem.uncertainty[chunk][:, None], others, unc)
             hit = np.flatnonzero(ok.all(axis=1))
             if len(hit):
                 return int(chunk[hit[0]])
@@ -227,11 +227,11 @@ class DistributedMPC(Controller):
         return 0  # row 0 spins throughout
 
     def _consistent(self, i: int, neighbours: np.ndarray, plans: np.ndarray, plan_positions: np.ndarray) -> bool:
-        engine = self.engine
+        problem = self.problem
         if not len(neighbours):
             return True
-        unc = engine.propagation.propagate(plans[np.r_[i, neighbours]])
-        ok = engine.pair_feasible(plan_positions[i][None], unc[:1], plan_positions[neighbours], unc[1:])
+        unc = problem.propagation.propagate(plans[np.r_[i, neighbours]])
+        ok = problem.pair_feasible(plan_positions[i][None], unc[:1], plan_positions[neighbours], unc[1:])
         return bool(ok.all())
 
     def _spin_unsafe(
@@ -244,12 +244,12 @@ class DistributedMPC(Controller):
         neighbours: list[np.ndarray],
     ) -> list[int]:
         """Spin every robot whose next step breaks a constraint, until none does (the safety net)."""
-        engine = self.engine
+        problem = self.problem
         spun: list[int] = []
         changed = True
         while changed:
             changed = False
-            unc = engine.propagation.propagate(plans[:, :1])  # (N, 1) at the next step
+            unc = problem.propagation.propagate(plans[:, :1])  # (N, 1) at the next step
             for i in range(len(poses)):
                 if plans[i, 0] == SAFE_MOTION:
                     continue  # not displaced at the next step: the moving robots check against it
@@ -257,7 +257,7 @@ class DistributedMPC(Controller):
                 ok = feasible[i, choice[i]]
                 if ok and len(nb):
                     ok = bool(
-                        engine.pair_feasible(
+                        problem.pair_feasible(
                             plan_positions[i][None, :1], unc[i][None], plan_positions[nb, :1], unc[nb]
                         ).all()
                     )

@@ -1,8 +1,8 @@
 """The switching integer program as a MILP in cvxpy + HiGHS: ``--solver milp`` (SPEC section 12).
 
-The same program the engine of :mod:`baselines.switching` solves by branch-and-bound, over
-one coupled group of robots at a time (the engine's lazy constraint generation calls it in
-place of :class:`baselines.switching._GroupSearch`):
+The same program :class:`baselines.branch_and_bound.GroupSearch` solves by branch-and-bound,
+over one coupled group of robots at a time (the lazy constraint generation of
+:func:`baselines.search.solve` calls it in its place):
 
 - **one-hot selection** ``x_r in {0, 1}^{S_r}``, ``sum x_r = 1``, over robot ``r``'s
   obstacle-feasible enumerated sequences (obstacle constraints and the stage costs are
@@ -22,10 +22,10 @@ place of :class:`baselines.switching._GroupSearch`):
 coupling over robots' motions, a bound on the number of moving robots, ...) goes in
 :meth:`MILPGroupSearch.extra_constraints`: subclass, return cvxpy constraints on the selection
 variables (``x[r] @ table`` is any per-sequence quantity of robot ``r``), and set the
-controller's ``group_solver`` to the subclass. Note that the engine only builds a group's MILP
-for robots whose pair constraints the unconstrained choice violated; a constraint coupling
-robots the engine does not group needs the whole team in one group (``prune=False`` and one
-:func:`solve_joint` call).
+controller's ``group_solver`` to the subclass (or pass it to :func:`baselines.search.solve`).
+Note that the search only builds a group's MILP for robots whose pair constraints the
+unconstrained choice violated; a constraint coupling robots the search does not group needs the
+whole team in one group (``prune=False`` and one :func:`solve_joint` call).
 """
 
 from __future__ import annotations
@@ -36,13 +36,13 @@ import os
 import sys
 import time
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import cvxpy as cp
 import numpy as np
 
-if TYPE_CHECKING:
-    from baselines.switching import SwitchingMPC
+from baselines.problem import SwitchingProblem
+from baselines.search import components
 
 #: Tightening of the pair rows (m), above HiGHS' feasibility tolerance: a MILP solution
 #: always passes the engine's own pair check.
@@ -75,54 +75,55 @@ def silence_banner() -> None:
         os.close(saved)
 
 
-def _is_additive(engine: SwitchingMPC) -> bool:
-    """Whether the pair margin splits as ``m(u_a, u_b) = m(u_a, 0) + m(0, u_b)`` on the engine's table."""
-    u = engine.uncertainty
+def _is_additive(problem: SwitchingProblem) -> bool:
+    """Whether the pair margin splits as ``m(u_a, u_b) = m(u_a, 0) + m(0, u_b)`` on the problem's table."""
+    u, margin = problem.uncertainty, problem.margin
     zero = np.zeros_like(u)
-    return bool(
-        np.allclose(engine.margin.pair(u, u[::-1]), engine.margin.pair(u, zero) + engine.margin.pair(zero, u[::-1]))
-    )
+    return bool(np.allclose(margin.pair(u, u[::-1]), margin.pair(u, zero) + margin.pair(zero, u[::-1])))
 
 
 class MILPGroupSearch:
-    """One coupled group's joint optimum as a MILP (the engine's group-solver interface).
+    """One coupled group's joint optimum as a MILP (a :class:`baselines.search.GroupSolver`).
 
     Args:
-        engine: the controller (pair geometry, margins and uncertainty table).
+        problem: the program (pair geometry, margins and uncertainty table).
         group: the robots of the group.
         edges: their coupled pairs ``(i, j)``.
-        positions, costs, feasible: the engine's ``(N, S, N_p, 2)``, ``(N, S)``, ``(N, S)`` tables.
+        positions, costs, feasible: the step's ``(N, S, N_p, 2)``, ``(N, S)``, ``(N, S)`` tables.
+        pair_offsets: ``(N, N)`` state-dependent right-hand sides of the pair constraints, or ``None``.
 
     Attributes:
         nodes: HiGHS' branch-and-bound node count (0 when presolve solves it).
-        problem: the last :class:`cvxpy.Problem` built.
+        model: the last :class:`cvxpy.Problem` built.
     """
 
     def __init__(
         self,
-        engine: SwitchingMPC,
+        problem: SwitchingProblem,
         group: Sequence[int],
         edges: Sequence[tuple[int, int]],
         positions: np.ndarray,
         costs: np.ndarray,
         feasible: np.ndarray,
+        pair_offsets: np.ndarray | None = None,
     ) -> None:
-        self.engine, self.group, self.edges = engine, list(group), list(edges)
+        self.problem, self.group, self.edges = problem, list(group), list(edges)
         self.positions = positions
+        self.pair_offsets = pair_offsets
         self.cand = {r: np.flatnonzero(feasible[r]) for r in group}
         self.cost = {r: costs[r, self.cand[r]] for r in group}
-        self.proj = {r: positions[r, self.cand[r]] @ engine._normals.T for r in group}  # (S_r, N_p, n)
-        self.unc = {r: engine.uncertainty[self.cand[r]] for r in group}  # (S_r, N_p)
-        self.additive = _is_additive(engine)
+        self.proj = {r: positions[r, self.cand[r]] @ problem.normals.T for r in group}  # (S_r, N_p, n)
+        self.unc = {r: problem.uncertainty[self.cand[r]] for r in group}  # (S_r, N_p)
+        self.additive = _is_additive(problem)
         self.nodes = 0
-        self.problem: cp.Problem | None = None
+        self.model: cp.Problem | None = None
 
     def extra_constraints(self, x: dict[int, cp.Variable]) -> list[cp.Constraint]:
         """Constraints a user adds to the program (none here): override in a subclass.
 
         Args:
             x: robot -> its one-hot selection over ``self.cand[robot]`` (sequence indices of
-                ``engine.sequences``).
+                ``problem.sequences``).
         """
         return []
 
@@ -132,7 +133,7 @@ class MILPGroupSearch:
         constraints = [cp.sum(x[r]) == 1 for r in self.group]
         for a, b in self.edges:
             constraints += self._pair_rows(a, b, x)
-            if not self.engine._symmetric:
+            if not self.problem.symmetric:
                 constraints += self._pair_rows(b, a, x)
         constraints += self.extra_constraints(x)
         objective = cp.Minimize(cp.sum([self.cost[r] @ x[r] for r in self.group]))
@@ -140,9 +141,9 @@ class MILPGroupSearch:
 
     def _pair_rows(self, a: int, b: int, x: dict[int, cp.Variable]) -> list[cp.Constraint]:
         """``p_a(k)`` outside the ``n``-gon around ``p_b(k)`` at every step: big-M face binaries."""
-        engine = self.engine
+        problem = self.problem
         n_p, n = self.proj[a].shape[1:]
-        base = engine._pair_rho + float(engine.pair_offset(a, b)) + ROW_TOLERANCE
+        base = problem.pair_rho + self.offset(a, b) + ROW_TOLERANCE
         pa = self.proj[a].reshape(len(self.cand[a]), -1).T  # (N_p n, S_a)
         pb = self.proj[b].reshape(len(self.cand[b]), -1).T
         z = cp.Variable(n_p * n, boolean=True)
@@ -150,8 +151,8 @@ class MILPGroupSearch:
         spread = pa.min(axis=1) - pb.max(axis=1)  # smallest left-hand side of each row
         if self.additive:
             zero_a, zero_b = np.zeros_like(self.unc[a]), np.zeros_like(self.unc[b])
-            ga = np.repeat(engine.margin.pair(self.unc[a], zero_a).T, n, axis=0)  # (N_p n, S_a)
-            gb = np.repeat(engine.margin.pair(zero_b, self.unc[b]).T, n, axis=0)
+            ga = np.repeat(problem.margin.pair(self.unc[a], zero_a).T, n, axis=0)  # (N_p n, S_a)
+            gb = np.repeat(problem.margin.pair(zero_b, self.unc[b]).T, n, axis=0)
             big = np.maximum(base + ga.max(axis=1) + gb.max(axis=1) - spread, 0.0) + 1.0
             rows.append((pa - ga) @ x[a] - (pb + gb) @ x[b] >= base - cp.multiply(big, 1 - z))
             return rows
@@ -163,7 +164,7 @@ class MILPGroupSearch:
         self, a: int, b: int, k: int, x: dict[int, cp.Variable], z: Any, base: float, spread: np.ndarray
     ) -> list[cp.Constraint]:
         """Step ``k`` of a non-additive margin: one row block per pair of uncertainty levels."""
-        margin = self.engine.margin
+        margin = self.problem.margin
         levels_a, at_a = np.unique(self.unc[a][:, k], return_inverse=True)
         levels_b, at_b = np.unique(self.unc[b][:, k], return_inverse=True)
         lhs = self.proj[a][:, k, :].T @ x[a] - self.proj[b][:, k, :].T @ x[b]  # (n,)
@@ -189,60 +190,63 @@ class MILPGroupSearch:
                 (a tolerance problem, never silently applied; the controller spins).
         """
         silence_banner()
-        problem, x = self.build()
-        self.problem = problem
+        model, x = self.build()
+        self.model = model
         options = dict(HIGHS_OPTIONS)
         if math.isfinite(deadline):
             options["time_limit"] = max(deadline - time.perf_counter(), 1e-3)
-        problem.solve(solver=cp.HIGHS, verbose=False, **options)
-        stats = problem.solver_stats
+        model.solve(solver=cp.HIGHS, verbose=False, **options)
+        stats = model.solver_stats
         self.nodes = int(getattr(stats, "num_iters", 0) or 0) if stats is not None else 0
-        timed_out = problem.status not in (cp.OPTIMAL,)
-        if problem.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE) or x[self.group[0]].value is None:
-            return None, timed_out and problem.status not in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE)
+        timed_out = model.status not in (cp.OPTIMAL,)
+        if model.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE) or x[self.group[0]].value is None:
+            return None, timed_out and model.status not in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE)
         picked = np.array([self.cand[r][int(np.argmax(x[r].value))] for r in self.group], dtype=np.int64)
         self._verify(dict(zip(self.group, picked.tolist(), strict=True)))
         return picked, timed_out
 
+    def offset(self, a: int, b: int) -> float:
+        """The state-dependent right-hand side of the pair constraint of robots ``a, b`` (m)."""
+        return 0.0 if self.pair_offsets is None else float(self.pair_offsets[a, b])
+
     def _verify(self, choice: dict[int, int]) -> None:
-        engine = self.engine
+        problem = self.problem
         for a, b in self.edges:
             sa, sb = choice[a], choice[b]
-            ok = engine.pair_feasible(
+            ok = problem.pair_feasible(
                 self.positions[a, sa],
-                engine.uncertainty[sa],
+                problem.uncertainty[sa],
                 self.positions[b, sb],
-                engine.uncertainty[sb],
-                engine.pair_offset(a, b),
+                problem.uncertainty[sb],
+                self.offset(a, b),
             )
             if not ok:
                 raise RuntimeError(f"milp: robots {a}, {b}: the HiGHS selection fails the engine's pair check")
 
 
-def solve_joint(engine: SwitchingMPC, poses: np.ndarray) -> float:
+def solve_joint(problem: SwitchingProblem, poses: np.ndarray) -> float:
     """The whole joint program at ``poses`` as MILPs, every coupled pair at once (no lazy rounds).
 
-    The peer of the engine's lazy constraint generation (``benchmarks/mpc_solve_time.py``):
-    one MILP per connected component of the coupled pairs, lone robots by one ``argmin``.
+    The peer of the lazy constraint generation of :func:`baselines.search.solve`
+    (``benchmarks/mpc_solve_time.py``): one MILP per connected component of the coupled pairs,
+    lone robots by one ``argmin``.
 
     Returns:
         The objective (``inf`` when a group has no joint feasible plan).
     """
-    from baselines.switching import _components
-
-    positions = engine.predict(poses)
-    costs = engine.sequence_costs(positions)
-    feasible = engine.obstacle_feasible(poses, positions)
+    positions = problem.predict(poses)
+    costs = problem.sequence_costs(positions)
+    feasible = problem.obstacle_feasible(poses, positions)
     if not feasible.any(axis=1).all():
         return math.inf
-    pairs = np.array(engine.coupled_pairs(positions, feasible), dtype=np.int64).reshape(-1, 2)
+    pairs = np.array(problem.coupled_pairs(positions, feasible), dtype=np.int64).reshape(-1, 2)
     choice = np.argmin(np.where(feasible, costs, np.inf), axis=1)
-    for group in _components(len(poses), pairs):
+    for group in components(len(poses), pairs):
         if len(group) == 1:
             continue
         members = set(group)
         edges = [(i, j) for i, j in pairs.tolist() if i in members]
-        picked, _ = MILPGroupSearch(engine, group, edges, positions, costs, feasible).run(math.inf)
+        picked, _ = MILPGroupSearch(problem, group, edges, positions, costs, feasible).run(math.inf)
         if picked is None:
             return math.inf
         choice[group] = picked

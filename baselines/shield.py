@@ -5,8 +5,8 @@ and otherwise the safe joint motion that overrides the fewest robots (ties: the 
 probability where the controller gives one, :meth:`probabilities`; else the lower one-step
 nominal cost ``|p_i(1) - goal_i|^2``). The search is the switching engine's own, exact:
 coupled groups, branch-and-bound with lazily added pair constraints, over a sequence table of
-``M`` rows, "motion ``m`` now, then spin" (:meth:`_ShieldEngine.sequence_table`), with the cost
-``BIG * [m != proposed] + tie-break``.
+``M`` rows, "motion ``m`` now, then spin" (:func:`baselines.problem.first_motion_table`), with
+the cost ``BIG * [m != proposed] + tie-break``: :class:`Shield`.
 
 Safe means: the next nominal positions satisfy the polytope constraints (10) with the robust
 margin (14) of the disturbance bound, ``D_M(m)`` per robot and ``D_M(m_i) + D_M(m_j)`` per pair,
@@ -34,14 +34,18 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from baselines.strategies import BallMargin, BallPropagation, Margin, Propagation, StageCost
-from baselines.switching import SwitchingMPC, SwitchingSettings, _per_motion
-from swarm_env.evaluation.controller import APPLIED_STATUSES, SAFE_MOTION, Controller, Plan
-from swarm_env.scenario import Scenario
+from baselines.mpc import group_solver
+from baselines.problem import SwitchingProblem, first_motion_table
+from baselines.search import solve
+from baselines.settings import SwitchingSettings
+from baselines.strategies import BallMargin, BallPropagation, StageCost, Strategies, per_motion
+from swarm_env.evaluation.controller import APPLIED_STATUSES, SAFE_MOTION, Controller, Metric, Plan, build_settings
+from swarm_env.scenario import Scenario, load_scenario
 from swarm_env.validation import check_per_motion
 
 #: Cost of one override; the tie-breaks of a whole team stay far below it.
@@ -65,22 +69,31 @@ class ShieldSettings(SwitchingSettings):
         object.__setattr__(self, "disturbance_bound", check_per_motion("disturbance_bound", self.disturbance_bound))
 
 
-class _ShieldEngine(SwitchingMPC):
-    """The switching engine over the sequences "motion m, then spin", with the robust margin (14)."""
+class Shield:
+    """The shield's search: the switching engine over the sequences "motion m, then spin", margin (14).
+
+    Args:
+        scenario: the task whose robots are shielded.
+        **settings: :class:`ShieldSettings` overrides (over the scenario's ``[controllers.shield]``).
+
+    Attributes:
+        settings: the :class:`ShieldSettings`.
+        disturbance_bound: ``(M,)`` the ``D_M`` of each motion.
+        problem: the program of ``M`` rows, "motion ``m`` now, then spin".
+        group_solver: the solver of the coupled groups (from ``settings.solver``).
+    """
 
     name = "shield"
-    settings_class = ShieldSettings
 
-    def strategies(self, scenario: Scenario, settings: ShieldSettings) -> tuple[Propagation, StageCost, Margin]:
-        self.disturbance_bound = _per_motion("disturbance_bound", settings.disturbance_bound, scenario, 1)
-        return BallPropagation(self.disturbance_bound), StageCost(), BallMargin()
-
-    @staticmethod
-    def sequence_table(n_motions: int, horizon: int, blocking: int) -> np.ndarray:
-        """``(M, H)``: row ``m`` applies motion ``m`` at step 0 and spins afterwards."""
-        table = np.full((n_motions, horizon), SAFE_MOTION, dtype=np.int64)
-        table[:, 0] = np.arange(n_motions)
-        return table
+    def __init__(self, scenario: Scenario | str | Path, **settings: Any) -> None:
+        self.scenario = load_scenario(scenario)
+        sc = self.scenario
+        self.settings = build_settings(ShieldSettings, self.name, sc, settings)
+        self.disturbance_bound = per_motion("disturbance_bound", self.settings.disturbance_bound, sc, 1)
+        design = Strategies(BallPropagation(self.disturbance_bound), StageCost(), BallMargin())
+        table = first_motion_table(sc.robot.n_motions, self.settings.horizon)
+        self.problem = SwitchingProblem(sc, self.settings, design, table)
+        self.group_solver = group_solver(self.settings.solver)
 
     def shield(
         self, poses: np.ndarray, proposed: np.ndarray, preference: np.ndarray | None
@@ -92,9 +105,9 @@ class _ShieldEngine(SwitchingMPC):
             proposed: ``(N,)`` the controller's motions.
             preference: ``(N, M)`` the policy's probabilities, or ``None``.
         """
-        n = len(poses)
-        positions = self.predict(poses)  # (N, M, H, 2)
-        feasible = self.obstacle_feasible(poses, positions)  # (N, M)
+        n, problem = len(poses), self.problem
+        positions = problem.predict(poses)  # (N, M, H, 2)
+        feasible = problem.obstacle_feasible(poses, positions)  # (N, M)
         if self.disturbance_bound[SAFE_MOTION] == 0.0:
             feasible[:, SAFE_MOTION] = True  # spinning is never displaced: always safe (multiplicative)
         if preference is None:
@@ -102,13 +115,14 @@ class _ShieldEngine(SwitchingMPC):
         else:
             tie = -np.log(np.clip(preference, MIN_PROBABILITY, 1.0))
         costs = OVERRIDE_COST * (np.arange(self.scenario.robot.n_motions)[None, :] != proposed[:, None]) + tie
-        outcome = self.solve(
-            positions, costs, feasible, time.perf_counter() + self.settings.time_limit, "no safe motion"
+        deadline = time.perf_counter() + self.settings.time_limit
+        reason = "no safe motion"
+        solution = solve(
+            problem, positions, costs, feasible, deadline, group_solver=self.group_solver, infeasible_reason=reason
         )
-        if isinstance(outcome, Plan):
-            return np.full(n, SAFE_MOTION), outcome.status, outcome.info
-        choice, status, info = outcome
-        return self.sequences[choice, 0], status, info
+        if solution.choice is None:
+            return np.full(n, SAFE_MOTION), solution.status, solution.info
+        return problem.sequences[solution.choice, 0], solution.status, solution.info
 
 
 class ShieldedController(Controller):
@@ -116,7 +130,8 @@ class ShieldedController(Controller):
 
     ``swarm-eval --shield`` wraps the chosen controllers with this class (entry point group
     ``swarm_env.wrappers``). The plan's ``info["overridden"]`` marks the robots whose motion
-    was replaced; the evaluator counts them.
+    was replaced, and its metrics ``overridden_robot_steps`` and ``override_rate`` (their share
+    of the episode's robot-steps) go into the episode record, beside the inner controller's.
 
     Args:
         controller: the controller or policy to shield.
@@ -129,7 +144,8 @@ class ShieldedController(Controller):
         super().__init__(controller.scenario)
         self.inner = controller
         self.name = f"{controller.name}+shield"
-        self.engine = _ShieldEngine(controller.scenario, **settings)
+        self.engine = Shield(controller.scenario, **settings)
+        self.faces = self.engine.settings.faces
         self.settings = self.engine.settings
         self.shield_ms: list[float] = []  # the shield's own time per step of the episode
 
@@ -156,7 +172,14 @@ class ShieldedController(Controller):
         start = time.perf_counter()
         motions, status, search = self.engine.shield(poses, proposed, preference)
         self.shield_ms.append((time.perf_counter() - start) * 1e3)
-        info = {**proposal.info, "overridden": motions != proposed, "shield_status": status}
+        overridden = motions != proposed
+        count = int(np.count_nonzero(overridden))
+        metrics = {
+            **proposal.info.get("metrics", {}),
+            "overridden_robot_steps": Metric(count, "sum", digits=None),
+            "override_rate": Metric(count, "rate", digits=5),
+        }
+        info = {**proposal.info, "overridden": overridden, "shield_status": status, "metrics": metrics}
         if status not in APPLIED_STATUSES:
             return Plan.fallback(len(poses), status=status, **info, **search)
         if not info["overridden"].any():

@@ -1,10 +1,13 @@
 """What the three switching MPCs of SPEC 5.1-5.3 do differently, as small strategy objects.
 
-The engine (:mod:`baselines.switching`) enumerates switching sequences, rolls them out and
-solves the integer program; it asks a :class:`Propagation` how the prediction uncertainty
-grows along a sequence, a :class:`StageCost` what one prediction step costs, and a
-:class:`Margin` how much a polytope constraint is tightened. Every method works on whole
-sequence tables at once: ``(S, N_p)`` arrays, one row per switching sequence.
+The engine (:class:`baselines.problem.SwitchingProblem`, solved by :mod:`baselines.search`)
+enumerates switching sequences, rolls them out and solves the integer program; it asks a
+:class:`Propagation` how the prediction uncertainty grows along a sequence, a
+:class:`StageCost` what one prediction step costs, and a :class:`Margin` how much a polytope
+constraint is tightened; the three together are one design, :class:`Strategies`. Every method
+works on whole sequence tables at once: ``(S, N_p)`` arrays, one row per switching sequence.
+:func:`per_motion` turns a setting (or the scenario's disturbance) into the per-motion
+``D_M`` or ``Sigma_D`` table that :class:`BallPropagation` and :class:`VariancePropagation` take.
 
 | controller | propagation | stage cost | margin |
 |---|---|---|---|
@@ -16,9 +19,12 @@ sequence tables at once: ``(S, N_p)`` arrays, one row per switching sequence.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.stats import norm
+
+from swarm_env.scenario import Scenario
 
 QUANTILES = ("cantelli", "gaussian")
 
@@ -144,3 +150,39 @@ class ChanceMargin(Margin):
 
     def pair(self, uncertainty_i: np.ndarray, uncertainty_j: np.ndarray) -> np.ndarray:
         return self.factor * np.sqrt(uncertainty_i + uncertainty_j)
+
+
+class Strategies(NamedTuple):
+    """One switching MPC design: how uncertainty grows, what a step costs, how constraints tighten."""
+
+    propagation: Propagation
+    stage_cost: StageCost
+    margin: Margin
+
+
+def per_motion(name: str, value: float | tuple[float, ...] | None, scenario: Scenario, power: int) -> np.ndarray:
+    """A per-motion table ``(M,)`` of ``D_M`` (``power`` 1) or ``Sigma_D`` (``power`` 2).
+
+    Args:
+        name: the setting's name, for the error message.
+        value: ``None``: the scenario disturbance's own bound or variance; a tuple: one value
+            per motion, as is; a number: the value of the fastest motion, scaled by
+            ``(|v_sigma| / max |v|)^power`` for the others.
+        scenario: the motions and the disturbance.
+        power: 1 for a displacement bound, 2 for a variance.
+
+    Raises:
+        ValueError: a tuple whose length is not the number of motions, or ``power`` not 1 or 2.
+    """
+    if power not in (1, 2):
+        raise ValueError(f"power: expected 1 (a bound) or 2 (a variance), got {power!r}")
+    speeds = scenario.robot.v
+    if value is None:
+        d = scenario.disturbance
+        return d.displacement_bound(speeds, scenario.dt) if power == 1 else d.variance(speeds, scenario.dt)
+    if isinstance(value, tuple):
+        if len(value) != len(speeds):
+            raise ValueError(f"{name}: expected {len(speeds)} values (one per motion), got {list(value)!r}")
+        return np.array(value, dtype=np.float64)
+    top = float(np.max(np.abs(speeds)))
+    return value * (np.abs(speeds) / top) ** power if top > 0 else np.zeros(len(speeds))

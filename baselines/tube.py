@@ -55,7 +55,7 @@ from shapely import LineString, Point
 from baselines.auxiliary import SwitchedAffine, auxiliary_motions
 from baselines.guide import GeodesicGuide
 from baselines.reachable import reachable_set
-from swarm_env.evaluation.controller import Controller, Plan, build_settings
+from swarm_env.evaluation.controller import Controller, Metric, Plan, build_settings
 from swarm_env.geometry import face_normals, polytope_offsets
 from swarm_env.scenario import Scenario
 from swarm_env.validation import check_bool, check_choice, check_int, check_number
@@ -140,6 +140,11 @@ class TubeMPC(Controller):
             (the start positions before the first step); each robot stays within
             ``tube_radius`` of its reference whenever ``|w| <= D_M``.
         problem: the cvxpy problem, built once.
+
+    A plan's ``info`` holds ``references`` ``(N, N_p + 1, 2)`` (the applied ones first, then the
+    planned ones), the carrot ``target``, the metrics ``tube_radius`` and ``max_reference_error``
+    (the largest distance of a robot from its reference over the episode), and the overlays
+    ``references`` and ``tube_radius`` (the tube circles of the figures).
     """
 
     name = "tube"
@@ -150,6 +155,7 @@ class TubeMPC(Controller):
         sc = self.scenario
         self.settings = build_settings(self.settings_class, self.name, sc, settings).resolved(sc)
         s = self.settings
+        self.faces = s.faces
         self.system = SwitchedAffine.from_robot(sc.robot, sc.dt)
         try:
             self.tube_radius = reachable_set(sc, s.disturbance_bound).radius
@@ -239,7 +245,12 @@ class TubeMPC(Controller):
         target = self._deadlock_targets(current, target)
         self._set_parameters(current, target, candidate)
         status = self._solve()
-        info: dict[str, Any] = {"tube_radius": self.tube_radius, "target": target}
+        error = float(np.max(np.linalg.norm(np.asarray(poses)[:, :2] - self.references, axis=1)))
+        info: dict[str, Any] = {
+            "target": target,
+            "metrics": {"tube_radius": Metric(self.tube_radius), "max_reference_error": Metric(error, "max")},
+            "overlays": {"references": self.references, "tube_radius": self.tube_radius},
+        }
         if status not in ("optimal", "feasible"):
             # Stay put: "stay" is always feasible next time, so forget the old plan too.
             self._candidate = None

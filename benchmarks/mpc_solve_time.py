@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from baselines.milp import solve_joint
-from baselines.switching import NominalMPC, RobustMPC, StochasticMPC, SwitchingMPC
+from baselines.mpc import NominalMPC, RobustMPC, StochasticMPC, SwitchingMPC
 from swarm_env.evaluation.runner import run_episode
 from swarm_env.scenario import Scenario, load_scenario, random_scenario
 
@@ -39,16 +39,17 @@ def closed_loop(ctrl: SwitchingMPC, sc: Scenario, steps: int, seed: int) -> tupl
 
 def brute_force(ctrl: SwitchingMPC, poses: np.ndarray) -> float:
     """Joint optimum by exhaustive enumeration: pair tables, then a ``S^N`` broadcast minimum."""
-    positions = ctrl.predict(poses)
-    costs = np.where(ctrl.obstacle_feasible(poses, positions), ctrl.sequence_costs(positions), np.inf)
+    positions = ctrl.problem.predict(poses)
+    costs = np.where(ctrl.problem.obstacle_feasible(poses, positions), ctrl.problem.sequence_costs(positions), np.inf)
     n, s = costs.shape
     total = np.zeros((s,) * n)
     for i in range(n):
         total = total + costs[i].reshape((1,) * i + (s,) + (1,) * (n - i - 1))
     for i in range(n):
         for j in range(i + 1, n):
-            ok = ctrl.pair_feasible(
-                positions[i][:, None], ctrl.uncertainty[:, None], positions[j][None, :], ctrl.uncertainty[None, :]
+            unc = ctrl.problem.uncertainty
+            ok = ctrl.problem.pair_feasible(
+                positions[i][:, None], unc[:, None], positions[j][None, :], unc[None, :]
             )  # (S, S)
             shape = [1] * n
             shape[i] = shape[j] = s
@@ -71,8 +72,8 @@ def _peer_states(ctrl: SwitchingMPC, states: list[np.ndarray], count: int) -> li
     """States where robots are coupled (the hard ones) first, then evenly spaced ones."""
     coupled = []
     for p in states:
-        positions = ctrl.predict(p)
-        if ctrl.coupled_pairs(positions, ctrl.obstacle_feasible(p, positions)):
+        positions = ctrl.problem.predict(p)
+        if ctrl.problem.coupled_pairs(positions, ctrl.problem.obstacle_feasible(p, positions)):
             coupled.append(p)
     chosen = coupled[:: max(1, len(coupled) // max(1, count // 2))][: count // 2]
     chosen += states[:: max(1, len(states) // (count - len(chosen)))][: count - len(chosen)]
@@ -131,7 +132,7 @@ def main() -> None:
                 bf_t.append(t_b)
                 agree &= abs(value - plan.cost) <= 1e-9 or not np.isfinite(plan.cost)
             if n <= 6:
-                t_m, value = _time(solve_joint, ctrl, p)
+                t_m, value = _time(solve_joint, ctrl.problem, p)
                 milp_t.append(t_m)
                 agree &= abs(value - plan.cost) <= 1e-6 * max(1.0, abs(plan.cost))
         bf = f"{np.median(bf_t):.0f} ms" if bf_t else "n/a (256^N joint)"

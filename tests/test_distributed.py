@@ -46,21 +46,21 @@ def test_each_robot_takes_the_cheapest_sequence_that_keeps_its_constraints():
     # obstacle-feasible and pair-feasible against every neighbour's plan (row 0 if none is).
     sc = load_scenario("random:N=24,obstacles=2,seed=11")
     ctrl = DistributedMPC(sc)
-    engine, poses = ctrl.engine, sc.starts.copy()
+    problem, poses = ctrl.problem, sc.starts.copy()
     poses[1::2, :2] = poses[0::2, :2] + [0.13, 0.0]  # pairs 0.13 m apart: outside the 0.119 m n-gon, but crowded
     rng = np.random.default_rng(0)
-    positions = engine.predict(poses)
-    costs, feasible = engine.sequence_costs(positions), engine.obstacle_feasible(poses, positions)
-    plans = engine.sequences[rng.integers(len(engine.sequences), size=len(poses))]
+    positions = problem.predict(poses)
+    costs, feasible = problem.sequence_costs(positions), problem.obstacle_feasible(poses, positions)
+    plans = problem.sequences[rng.integers(len(problem.sequences), size=len(poses))]
     plan_positions = positions[
-        np.arange(len(poses)), [int(np.flatnonzero((engine.sequences == p).all(1))[0]) for p in plans]
+        np.arange(len(poses)), [int(np.flatnonzero((problem.sequences == p).all(1))[0]) for p in plans]
     ]
     checked = 0
     for i in range(len(poses)):
         others = np.flatnonzero(np.arange(len(poses)) != i)
-        unc = engine.propagation.propagate(plans[others])
-        ok = feasible[i] & engine.pair_feasible(
-            positions[i][:, None], engine.uncertainty[:, None], plan_positions[others][None], unc[None]
+        unc = problem.propagation.propagate(plans[others])
+        ok = feasible[i] & problem.pair_feasible(
+            positions[i][:, None], problem.uncertainty[:, None], plan_positions[others][None], unc[None]
         ).all(axis=1)
         expected = int(np.argmin(np.where(ok, costs[i], np.inf))) if ok.any() else 0
         assert ctrl._solve_one(i, others, positions, costs, feasible, plans, plan_positions) == expected

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from baselines.shield import _ShieldEngine
+from baselines.shield import Shield
 from swarm_env.masks import ActionMasker
 from swarm_env.scenario import Scenario, load_scenario, scenario_from_dict
 from train.adapter import ParkingVecEnv, RandomScenarios
@@ -152,7 +152,7 @@ def test_shielded_adapter_executes_only_safe_motions(curriculum):
         executed = np.array([info["executed_motion"] for info in infos]).reshape(adapter.copies, -1)
         for c, (copy_scenario, poses) in enumerate(states):
             # A fresh shield on the poses the step started from: safe motions come back unchanged.
-            motions, status, _ = _ShieldEngine(copy_scenario).shield(poses, executed[c], None)
+            motions, status, _ = Shield(copy_scenario).shield(poses, executed[c], None)
             assert status == "optimal" and (motions == executed[c]).all()
         assert not any(info["collided"] for info in infos)
         flags = np.array([info["shield_overridden"] for info in infos])

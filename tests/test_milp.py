@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from baselines.milp import MILPGroupSearch, solve_joint
-from baselines.switching import NominalMPC, RobustMPC
+from baselines.mpc import NominalMPC, RobustMPC
 from swarm_env.evaluation.runner import run_episode
 from swarm_env.scenario import load_scenario
 
@@ -44,7 +44,7 @@ def test_milp_reaches_the_engine_optimum_on_coupled_states(cls):
         assert by_milp.status == "optimal"
         assert by_milp.cost == pytest.approx(exact.cost, rel=1e-9, abs=1e-9)
         # All coupled pairs at once (no lazy rounds): the same optimum again.
-        assert solve_joint(engine, poses) == pytest.approx(exact.cost, rel=1e-9, abs=1e-9)
+        assert solve_joint(engine.problem, poses) == pytest.approx(exact.cost, rel=1e-9, abs=1e-9)
 
 
 def test_milp_reproduces_the_engines_closed_loop():
@@ -80,7 +80,7 @@ def test_extension_point_adds_a_constraint_the_enumeration_lacks():
 
 def test_highs_prints_nothing():
     code = (
-        "from baselines.switching import NominalMPC; from swarm_env.evaluation.runner import run_episode;"
+        "from baselines.mpc import NominalMPC; from swarm_env.evaluation.runner import run_episode;"
         f"c = NominalMPC({CROWDED!r}, solver='milp', time_limit=10.0); run_episode(c, c.scenario, 0, max_steps=220)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -98,4 +98,4 @@ def test_the_solve_time_benchmark_uses_this_milp():
     assert not hasattr(bench, "milp") and not hasattr(bench, "cp")
     engine = NominalMPC(CROWDED, time_limit=10.0)
     poses = _coupled_states(engine, 1)[0]
-    assert bench.solve_joint(engine, poses) == pytest.approx(engine.plan(poses).cost, rel=1e-9, abs=1e-9)
+    assert bench.solve_joint(engine.problem, poses) == pytest.approx(engine.plan(poses).cost, rel=1e-9, abs=1e-9)

@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from baselines.mpc import NominalMPC
 from baselines.random_policy import RandomController
-from baselines.shield import ShieldedController, _ShieldEngine
-from baselines.switching import NominalMPC
+from baselines.shield import Shield, ShieldedController
 from swarm_env import builtin_scenarios, load_scenario, random_scenario
 from swarm_env.dynamics import step
 from swarm_env.evaluation import run_episode
@@ -62,7 +62,7 @@ def _crowded(seed):
 @given(seed=st.integers(0, 10_000), proposal=st.integers(0, 15))
 def test_safe_proposals_pass_unchanged_and_unsafe_ones_get_the_fewest_overrides(seed, proposal):
     scenario, poses = _crowded(seed)
-    engine = _ShieldEngine(scenario)
+    engine = Shield(scenario)
     proposed = np.array([(proposal >> i) & 1 for i in range(4)])
     motions, status, _ = engine.shield(poses, proposed, None)
     assert status == "optimal"
@@ -77,7 +77,7 @@ def test_safe_proposals_pass_unchanged_and_unsafe_ones_get_the_fewest_overrides(
 
 def test_ties_follow_the_policy_probability():
     scenario = load_scenario("three_motions").with_overrides(**BOUNDED)
-    engine = _ShieldEngine(scenario)
+    engine = Shield(scenario)
     poses = scenario.starts.copy()
     # robot 0 1 cm below the first obstacle's disc, heading -10 degrees: the right-hand backward arc
     # (motion 1) enters the tightened octagon, the mirrored one (motion 2) and spinning do not

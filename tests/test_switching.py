@@ -19,6 +19,8 @@ import numpy as np
 import pytest
 
 from baselines.guide import GeodesicGuide
+from baselines.mpc import NominalMPC, RobustMPC, StochasticMPC
+from baselines.settings import SwitchingSettings
 from baselines.strategies import (
     BallMargin,
     BallPropagation,
@@ -29,12 +31,6 @@ from baselines.strategies import (
     StageCost,
     VariancePropagation,
     WorstCaseCost,
-)
-from baselines.switching import (
-    NominalMPC,
-    RobustMPC,
-    StochasticMPC,
-    SwitchingSettings,
 )
 from swarm_env.dynamics import disturbed_step, draw_noise, step
 from swarm_env.evaluation.controller import build_settings
@@ -333,10 +329,10 @@ def test_settings_defaults_come_from_the_scenario_and_keywords_override():
 
 def test_sequence_table_starts_with_all_spin_and_blocking_holds_motions():
     ctrl = NominalMPC("thesis", horizon=5, blocking=2)
-    assert ctrl.sequences.shape == (8, 5)  # 2^ceil(5 / 2)
-    assert not ctrl.sequences[0].any()
-    assert np.all(ctrl.sequences[:, 0] == ctrl.sequences[:, 1])
-    assert np.all(ctrl.sequences[:, 2] == ctrl.sequences[:, 3])
+    assert ctrl.problem.sequences.shape == (8, 5)  # 2^ceil(5 / 2)
+    assert not ctrl.problem.sequences[0].any()
+    assert np.all(ctrl.problem.sequences[:, 0] == ctrl.problem.sequences[:, 1])
+    assert np.all(ctrl.problem.sequences[:, 2] == ctrl.problem.sequences[:, 3])
 
 
 # -- fallback, infeasibility ---------------------------------------------------------------
@@ -456,11 +452,11 @@ def test_rotated_sequence_table_equals_exact_stepping_of_every_sequence(motions)
     sc = scenario_from_dict(raw, source="test")
     ctrl = NominalMPC(sc, horizon=4)
     poses = np.array([[0.3, -0.2, 2.5], [-1.0, 0.7, -0.4], [1.1, 1.2, 0.0]])
-    got = ctrl.predict(poses)  # (N, S, N_p, 2)
+    got = ctrl.problem.predict(poses)  # (N, S, N_p, 2)
     assert got.shape == (3, len(motions) ** 4, 4, 2)
-    p = np.broadcast_to(poses[:, None], (3, len(ctrl.sequences), 3)).copy()
+    p = np.broadcast_to(poses[:, None], (3, len(ctrl.problem.sequences), 3)).copy()
     for k in range(4):
-        m = ctrl.sequences[:, k]
+        m = ctrl.problem.sequences[:, k]
         p = step(p, sc.robot.v[m], sc.robot.omega[m], sc.dt)
         np.testing.assert_allclose(got[:, :, k], p[..., :2], atol=1e-12)
 

@@ -1,4 +1,4 @@
-"""Closed-loop outcomes of the switching MPCs at ``N_p = 8`` (issue 3, "How it is judged").
+"""Closed-loop outcomes of the switching MPCs at ``N_p = 8``, as the seed judges them.
 
 Episodes run through the shared evaluator (:func:`swarm_env.evaluation.runner.run_episode`: the
 PettingZoo env, its seeded disturbance, collisions on the true geometry, violations of the
@@ -15,7 +15,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from baselines.switching import NominalMPC, RobustMPC, StochasticMPC, SwitchingMPC
+from baselines.mpc import NominalMPC, RobustMPC, StochasticMPC, SwitchingMPC
 from swarm_env.evaluation.runner import run_episode
 from swarm_env.scenario import Scenario, load_scenario, random_scenario
 

@@ -2,7 +2,7 @@
 
 :class:`ShieldedVecEnv` sits directly on :class:`train.adapter.ParkingVecEnv`: every step, the
 joint motion the policy proposes for each episode copy goes through
-:meth:`baselines.shield._ShieldEngine.shield`, and the simulator executes the shielded one.
+:meth:`baselines.shield.Shield.shield`, and the simulator executes the shielded one.
 
 **What the rollout buffer stores.** SB3 (and sb3-contrib's MaskablePPO) store the action the
 policy sampled, with its log-probability, before the env is stepped; the executed motion never
@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn, VecEnvWrapper
 
-from baselines.shield import _ShieldEngine
+from baselines.shield import Shield
 from swarm_env.evaluation.controller import APPLIED_STATUSES, SAFE_MOTION
 from swarm_env.scenario import Scenario
 from train.adapter import ParkingVecEnv
@@ -63,23 +63,23 @@ class ShieldedVecEnv(VecEnvWrapper):
         super().__init__(venv)
         self.adapter = venv
         self.shield_settings = dict(settings)
-        self._engines: list[_ShieldEngine | None] = [None] * venv.copies
+        self._engines: list[Shield | None] = [None] * venv.copies
         self._overridden = np.zeros((venv.copies, venv.n_robots), dtype=bool)
         self._executed = np.zeros((venv.copies, venv.n_robots), dtype=np.int64)
         self.overridden = 0
         self.robot_steps = 0
         self.fallbacks = 0
 
-    def _engine(self, copy: int, scenario: Scenario) -> _ShieldEngine:
+    def _engine(self, copy: int, scenario: Scenario) -> Shield:
         """Copy ``copy``'s shield; rebuilt when the copy's scenario changed (curriculum), shared otherwise."""
         engine = self._engines[copy]
         if engine is None or engine.scenario is not scenario:
             shared = next((e for e in self._engines if e is not None and e.scenario is scenario), None)
-            engine = shared or _ShieldEngine(scenario, **self.shield_settings)
+            engine = shared or Shield(scenario, **self.shield_settings)
             self._engines[copy] = engine
         return engine
 
-    def _fast_path(self, engine: _ShieldEngine) -> bool:
+    def _fast_path(self, engine: Shield) -> bool:
         """Whether mask-allowed joint motions are safe for this shield (one step, spinning undisturbed)."""
         return (
             self.adapter.has_masks

@@ -5,6 +5,11 @@
 with timing and the safe fallback: when the plan fails, is infeasible or raises, every robot
 spins (motion 0, never displaced under multiplicative disturbances), the fallback is counted
 and the episode goes on.
+
+What a controller adds to the evaluation travels in :attr:`Plan.info` under two names the
+runner reads: ``"metrics"`` (name -> :class:`Metric`, reduced over the episode into its JSON
+record) and ``"overlays"`` (name -> value, keyword arguments of
+:func:`swarm_env.render.draw_scene` that the episode figures draw at that step).
 """
 
 from __future__ import annotations
@@ -23,6 +28,34 @@ from swarm_env.scenario import SAFE_MOTION, Scenario, load_scenario
 
 #: Statuses for which the plan's first motions are applied.
 APPLIED_STATUSES = ("optimal", "time_limit", "feasible")
+#: How :class:`Metric` values of the steps become the episode's number.
+REDUCTIONS = ("sum", "max", "min", "last", "rate")
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One step's value of a number a controller reports (``Plan.info["metrics"][name]``).
+
+    The runner reduces the values of the steps that report the name into the episode record's
+    field ``name``; an episode where no step reports it has no such field.
+
+    Attributes:
+        value: this step's value.
+        reduce: ``"sum"``, ``"max"``, ``"min"``, ``"last"`` (the latest step's value) or
+            ``"rate"`` (the sum over the episode's robot-steps, ``N`` times its steps: a share
+            when the value counts robots).
+        digits: decimals the record keeps; ``None``: the value as it is (a count).
+    """
+
+    value: float
+    reduce: str = "last"
+    digits: int | None = 4
+
+    def __post_init__(self) -> None:
+        if self.reduce not in REDUCTIONS:
+            raise ValueError(f"reduce: expected one of {REDUCTIONS}, got {self.reduce!r}")
+        if self.digits is not None and (not isinstance(self.digits, int) or self.digits < 0):
+            raise ValueError(f"digits: expected a non-negative integer or None, got {self.digits!r}")
 
 
 @dataclass
@@ -37,7 +70,9 @@ class Plan:
         status: ``"optimal"``, ``"time_limit"`` (best found within the budget), ``"feasible"``,
             ``"infeasible"``, ``"error"`` or ``"fallback"``.
         predicted: ``(N, N_p + 1, 3)`` predicted poses of the plan, for plots (optional).
-        info: controller-specific extras (the tube's references, ...).
+        info: controller-specific extras; the runner reads ``"metrics"`` (name ->
+            :class:`Metric`) and ``"overlays"`` (name -> a keyword argument of
+            :func:`swarm_env.render.draw_scene`), the rest is the controller's own.
     """
 
     motions: np.ndarray
@@ -113,6 +148,9 @@ class Controller(ABC):
     #: Keyword that receives the text after ``NAME:`` in ``--controller NAME:VALUE`` (``None``:
     #: the controller takes no argument). ``ppo`` sets ``"model"``: ``ppo:PATH``.
     argument: ClassVar[str | None] = None
+    #: Faces ``n`` of the polytopes (10) whose violations the evaluator counts
+    #: (``constraint_violation_rate``); a controller with polytopes of its own sets its ``n``.
+    faces: int = 8
 
     def __init__(self, scenario: Scenario | str | Path) -> None:
         self.scenario = load_scenario(scenario)
@@ -140,7 +178,7 @@ class Controller(ABC):
 
     @abstractmethod
     def plan(self, poses: np.ndarray) -> Plan:
-        """Solve the control problem at ``poses`` (``(N, 3)``, as ``env.state()``)."""
+        """Solve the control problem at ``poses`` (``(N, 3)`` ``(x, y, theta)``, as ``env.poses``)."""
 
     def act(self, poses: np.ndarray) -> dict[str, int]:
         """Motion of each robot for this step, never raising: failures spin and are counted."""

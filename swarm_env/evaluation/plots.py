@@ -1,12 +1,16 @@
 """Figures of closed-loop episodes in the seed's style, and animations.
 
 Drawing of the scene itself (robots, obstacles, goals, tubes, horizon) lives once in
-:func:`swarm_env.render.draw_scene`; this module lays out episodes on top of it.
+:func:`swarm_env.render.draw_scene`; this module lays out episodes on top of it. What a
+controller adds to a figure is its plans' ``"overlays"`` (:attr:`Episode.overlays`), passed to
+:func:`~swarm_env.render.draw_scene` by name.
 """
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
+from typing import Any
 
 from matplotlib.animation import FuncAnimation, PillowWriter
 from matplotlib.axes import Axes
@@ -23,6 +27,23 @@ def _figure(size: tuple[float, float], dpi: int) -> tuple[Figure, Axes]:
     fig = Figure(figsize=size, dpi=dpi)
     FigureCanvasAgg(fig)
     return fig, fig.add_subplot()
+
+
+#: Arguments of :func:`~swarm_env.render.draw_scene` this module sets itself.
+_SET_HERE = ("ax", "scenario", "poses", "trails", "predicted", "title")
+#: What a controller's overlays may name: the other arguments of :func:`~swarm_env.render.draw_scene`.
+OVERLAY_NAMES = tuple(name for name in inspect.signature(draw_scene).parameters if name not in _SET_HERE)
+
+
+def _overlays(episode: Episode, step: int) -> dict[str, Any]:
+    """The overlays of ``step`` (clamped to the last step with a plan), checked against :data:`OVERLAY_NAMES`."""
+    if not episode.overlays:
+        return {}
+    overlays = episode.overlays[min(step, len(episode.overlays) - 1)]
+    for name in overlays:
+        if name not in OVERLAY_NAMES:
+            raise ValueError(f"overlays: {name!r} is not something draw_scene draws; expected one of {OVERLAY_NAMES}")
+    return overlays
 
 
 def _episode_title(title: str | None, episode: Episode) -> str:
@@ -46,16 +67,14 @@ def plot_episode(episode: Episode, scenario: Scenario, path: str | Path, title: 
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, ax = _figure((6.4, 6.4), 120)
     plan = episode.last_plan
-    references = episode.references[-1] if episode.references is not None else None
     draw_scene(
         ax,
         scenario,
         episode.trajectory[-1],
         trails=episode.trajectory,
-        references=references,
-        tube_radius=episode.tube_radius,
         predicted=plan.predicted if plan is not None else None,
         title=_episode_title(title, episode),
+        **_overlays(episode, len(episode.overlays) - 1),
     )
     _fit_limits(ax, scenario, episode)
     fig.tight_layout()
@@ -81,17 +100,13 @@ def animate_episode(
     def frame(k: int) -> None:
         ax.clear()
         t = indices[k]
-        references = None
-        if episode.references is not None and len(episode.references):
-            references = episode.references[min(t, len(episode.references) - 1)]
         draw_scene(
             ax,
             scenario,
             episode.trajectory[t],
             trails=episode.trajectory[: t + 1],
-            references=references,
-            tube_radius=episode.tube_radius,
             title=f"{title + ': ' if title else ''}step {t}",
+            **_overlays(episode, t),
         )
 
     fig.subplots_adjust(bottom=0.22)  # room for the legend below the axes

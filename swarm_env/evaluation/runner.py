@@ -3,18 +3,19 @@
 One runner for every policy: a controller (any :class:`swarm_env.evaluation.controller.Controller`, the trained
 PPO policy included) is stepped against the PettingZoo env, which owns the dynamics, the
 disturbances and the collision check. The runner only measures: clearances with
-:mod:`swarm_env.geometry`, solve times and fallbacks from the controller's stats.
+:mod:`swarm_env.geometry`, solve times and fallbacks from the controller's stats, and the
+metrics a controller reports by name in its plans (:class:`~swarm_env.evaluation.controller.Metric`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from tqdm.auto import tqdm
 
-from swarm_env.evaluation.controller import Controller, Plan
+from swarm_env.evaluation.controller import Controller, Metric, Plan
 from swarm_env.evaluation.report import build_result, round_or_none
 from swarm_env.geometry import face_normals, min_clearances, polytope_margin
 from swarm_env.parking_v0 import parallel_env
@@ -24,13 +25,20 @@ from swarm_env.validation import check_int
 
 @dataclass
 class Episode:
-    """One closed-loop run: the JSON record plus what the figures need."""
+    """One closed-loop run: the JSON record plus what the figures need.
+
+    Attributes:
+        record: the episode's JSON record (SPEC section 6), the controller's metrics included.
+        trajectory: ``(T + 1, N, 3)`` poses.
+        overlays: per step, what the controller's plan asked the figures to draw
+            (``Plan.info["overlays"]``: keyword arguments of :func:`swarm_env.render.draw_scene`).
+        last_plan: the controller's plan of the last step.
+    """
 
     record: dict[str, Any]
-    trajectory: np.ndarray  # (T + 1, N, 3) poses
-    references: np.ndarray | None = None  # (T, N, 2) tube references, when the controller has them
+    trajectory: np.ndarray
+    overlays: list[dict[str, Any]] = field(default_factory=list)
     last_plan: Plan | None = None
-    tube_radius: float | None = None  # R_M, when the controller's plans carry one
 
 
 def constraint_violations(positions: np.ndarray, scenario: Scenario, faces: int) -> np.ndarray:
@@ -64,28 +72,26 @@ def constraint_violations(positions: np.ndarray, scenario: Scenario, faces: int)
 
 
 class _Meter:
-    """Accumulates an episode's measurements step by step (clearances, collisions, references)."""
+    """Accumulates an episode's measurements step by step: clearances, collisions, the controller's metrics."""
 
     def __init__(self, scenario: Scenario, faces: int) -> None:
         self.scenario = scenario
         self.faces = faces
         self.min_robot = self.min_obstacle = np.inf
         self.collisions = self.violations = self.robot_steps = 0
-        self.references: list[np.ndarray] = []
-        self.max_reference_error = 0.0
-        self.overridden: int | None = None  # robot-steps a safety wrapper overrode (None: no wrapper)
+        self.metrics: dict[str, tuple[Metric, float]] = {}  # name -> (its latest step's metric, reduced value)
+        self.overlays: list[dict[str, Any]] = []
 
-    def plan(self, plan: Plan | None, poses: np.ndarray) -> None:
-        """What the controller's plan carries for the record (``info``): references, overridden robots."""
-        if plan is not None and "overridden" in plan.info:
-            self.overridden = (self.overridden or 0) + int(np.count_nonzero(plan.info["overridden"]))
-        references = None if plan is None else plan.info.get("references")
-        if references is None:
-            return
-        current = np.array(np.asarray(references)[:, 0, :2], dtype=np.float64)  # (N, 2)
-        self.references.append(current)
-        error = float(np.max(np.linalg.norm(poses[:, :2] - current, axis=1)))
-        self.max_reference_error = max(self.max_reference_error, error)
+    def plan(self, plan: Plan | None) -> None:
+        """What the step's plan hands the evaluation in its ``info``: metrics and overlays."""
+        info = {} if plan is None else plan.info
+        for name, metric in info.get("metrics", {}).items():
+            if not isinstance(metric, Metric):
+                raise ValueError(f"metrics: {name!r}: expected a Metric, got {type(metric).__name__}")
+            seen = self.metrics.get(name)
+            self.metrics[name] = (metric, metric.value if seen is None else _reduce(metric, seen[1]))
+        overlays = info.get("overlays", {})
+        self.overlays.append({k: np.array(v) if isinstance(v, np.ndarray) else v for k, v in overlays.items()})
 
     def step(self, poses: np.ndarray) -> None:
         sc = self.scenario
@@ -98,6 +104,26 @@ class _Meter:
         self.violations += int(constraint_violations(poses[:, :2], sc, self.faces).sum())
         self.robot_steps += sc.n_robots
 
+    def metric_fields(self) -> dict[str, Any]:
+        """The controller's metrics as record fields, in the order they were first reported."""
+        fields: dict[str, Any] = {}
+        for name, (metric, value) in self.metrics.items():
+            if metric.reduce == "rate":
+                value = value / max(self.robot_steps, 1)
+            fields[name] = value if metric.digits is None else round_or_none(value, metric.digits)
+        return fields
+
+
+def _reduce(metric: Metric, so_far: float) -> float:
+    """``so_far`` (the steps before) combined with this step's ``metric``."""
+    if metric.reduce in ("sum", "rate"):
+        return so_far + metric.value
+    if metric.reduce == "max":
+        return max(so_far, metric.value)
+    if metric.reduce == "min":
+        return min(so_far, metric.value)
+    return metric.value
+
 
 def run_episode(
     controller: Controller,
@@ -109,8 +135,9 @@ def run_episode(
 
     Collisions do not end the episode (``collision="continue"``): they are counted, so that a
     controller's clearances and parking can be reported over the whole run. What a controller
-    adds to the record comes through its :class:`Plan`'s ``info``: ``references``
-    (``(N, k, 2)``, the first the ones applied now) and ``tube_radius``.
+    adds comes through its :class:`Plan`'s ``info``: ``"metrics"`` (reduced into the record by
+    name, after the common fields) and ``"overlays"`` (kept per step for the figures).
+    Constraint violations are counted against the controller's :attr:`Controller.faces`.
 
     Args:
         controller: the policy; it is reset first.
@@ -122,13 +149,13 @@ def run_episode(
     env.reset(seed=seed)
     controller.reset()
     controller.seed(seed)
-    meter = _Meter(scenario, getattr(getattr(controller, "settings", None), "faces", 8))
+    meter = _Meter(scenario, controller.faces)
     poses = env.poses
     trajectory = [poses]
     parked = np.zeros(scenario.n_robots, dtype=bool)
     while env.agents:
         actions = controller.act(poses)
-        meter.plan(controller.last_plan, poses)
+        meter.plan(controller.last_plan)
         _, _, _, _, infos = env.step(actions)
         poses = env.poses
         trajectory.append(poses)
@@ -137,15 +164,9 @@ def run_episode(
     return Episode(
         record=_record(controller, seed, meter, poses, len(trajectory) - 1, bool(parked.all())),
         trajectory=np.stack(trajectory),
-        references=np.stack(meter.references) if meter.references else None,
+        overlays=meter.overlays,
         last_plan=controller.last_plan,
-        tube_radius=_tube_radius(controller.last_plan),
     )
-
-
-def _tube_radius(plan: Plan | None) -> float | None:
-    radius = None if plan is None else plan.info.get("tube_radius")
-    return None if radius is None else float(radius)
 
 
 def _record(
@@ -171,14 +192,10 @@ def _record(
     if stats.errors:
         record["errors"] = sorted(set(stats.errors))[:5]
     record["step_solve_ms"] = [round(t, 4) for t in stats.solve_times_ms]
-    tube_radius = _tube_radius(controller.last_plan)
-    if tube_radius is not None:
-        record["tube_radius"] = round_or_none(tube_radius)
-    if meter.references:
-        record["max_reference_error"] = round_or_none(meter.max_reference_error)
-    if meter.overridden is not None:
-        record["overridden_robot_steps"] = meter.overridden
-        record["override_rate"] = round_or_none(meter.overridden / max(meter.robot_steps, 1), 5)
+    for name, value in meter.metric_fields().items():
+        if name in record:
+            raise ValueError(f"metrics: {name!r} is a field of every record; a controller's metric needs its own name")
+        record[name] = value
     return record
 
 

@@ -1,0 +1,100 @@
+"""Settings of the switching MPCs (SPEC 5.1-5.3): ``[controllers.nominal|robust|stochastic]`` and CLI flags.
+
+Frozen dataclasses checked once in ``__post_init__``; each field's docstring is its help text.
+:class:`SwitchingSettings` holds what every controller on the switching engine shares (the
+barrier certificates, the shield and the distributed MPC extend it too).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from baselines.strategies import QUANTILES
+from swarm_env.validation import check_bool, check_choice, check_int, check_number, check_per_motion, check_probability
+
+#: Stage costs the robust MPC can run with (:class:`RobustSettings`).
+ROBUST_COSTS = ("worst_case", "nominal")
+#: Solvers of the coupled groups (:attr:`SwitchingSettings.solver`).
+SOLVERS = ("enumeration", "milp")
+
+
+@dataclass(frozen=True)
+class SwitchingSettings:
+    """Settings shared by the switching MPCs (``[controllers.nominal]`` and CLI flags)."""
+
+    horizon: int = 8
+    """Prediction horizon ``N_p`` (steps)."""
+    faces: int = 8
+    """Faces ``n`` of the polytope of eq. (10)."""
+    blocking: int = 1
+    """Move blocking ``b``: each motion is held for ``b`` steps (``M^ceil(N_p / b)`` sequences)."""
+    prune: bool = True
+    """Skip robot-obstacle and robot-robot pairs that cannot meet within the horizon (exact)."""
+    terminal_cost: bool = False
+    """Add ``terminal_weight * d_geo(p(N_p))^2``, the geodesic cost-to-go (our addition)."""
+    terminal_weight: float = 2.0
+    """Weight of the terminal cost (compare: the stage costs sum ``N_p`` squared distances)."""
+    guide_inflation: float | None = None
+    """Obstacle inflation of the geodesic guide (m); ``None``: ``R_rob`` plus the polytope corners."""
+    time_limit: float = 0.05
+    """Budget of the branch-and-bound per step (s); when hit, the best plan found is returned."""
+    solver: str = "enumeration"
+    """Coupled-group solver: "enumeration" (exact branch-and-bound) or "milp" (the same program in cvxpy + HiGHS,
+    where a user adds constraints: baselines.milp)."""
+
+    def __post_init__(self) -> None:
+        check_int("horizon", self.horizon, 1)
+        check_int("faces", self.faces, 3)
+        check_int("blocking", self.blocking, 1)
+        if self.blocking > self.horizon:
+            raise ValueError(f"blocking: must be <= horizon = {self.horizon}, got {self.blocking!r}")
+        check_bool("prune", self.prune)
+        check_bool("terminal_cost", self.terminal_cost)
+        check_number("terminal_weight", self.terminal_weight)
+        if self.guide_inflation is not None:
+            check_number("guide_inflation", self.guide_inflation)
+        check_number("time_limit", self.time_limit, positive=True)
+        check_choice("solver", self.solver, SOLVERS)
+
+
+@dataclass(frozen=True)
+class RobustSettings(SwitchingSettings):
+    """Robust MPC settings (section 3.2)."""
+
+    disturbance_bound: float | tuple[float, ...] | None = None
+    """``D_M``: ``None`` from the scenario's disturbance; a number is the bound of the fastest
+    motion, scaled by ``|v_sigma| / a_1`` for the others (multiplicative model); a list gives one
+    bound per motion."""
+    cost: Literal["worst_case", "nominal"] = "worst_case"
+    """Stage cost: ``"worst_case"`` (13), the seed's, or ``"nominal"`` (9) (the ablation's tightening only)."""
+    tightening: bool = True
+    """Tighten the constraints by ``R_t``, eq. (14); ``False``: untightened (10) (the ablation's cost only)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        object.__setattr__(self, "disturbance_bound", check_per_motion("disturbance_bound", self.disturbance_bound))
+        check_choice("cost", self.cost, ROBUST_COSTS)
+        check_bool("tightening", self.tightening)
+
+
+@dataclass(frozen=True)
+class StochasticSettings(SwitchingSettings):
+    """Stochastic MPC settings (section 3.3)."""
+
+    epsilon: float = 0.1
+    """Allowed violation probability of each chance constraint (17), in ``(0, 0.5)``."""
+    quantile: str = "cantelli"
+    """``"cantelli"`` (eq. 19, any distribution) or ``"gaussian"`` (normal quantile)."""
+    initial_variance: float = 0.0
+    """``Sigma(0)`` per axis (m^2)."""
+    variance: float | tuple[float, ...] | None = None
+    """``Sigma_D``: ``None`` from the scenario's disturbance; a number is the per-axis variance of
+    the fastest motion, scaled by ``(|v_sigma| / a_1)^2``; a list gives one value per motion."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_probability("epsilon", self.epsilon, below=0.5)
+        check_choice("quantile", self.quantile, QUANTILES)
+        check_number("initial_variance", self.initial_variance)
+        object.__setattr__(self, "variance", check_per_motion("variance", self.variance))
