@@ -64,8 +64,8 @@ class Plan:
 
     Attributes:
         motions: ``(N, N_p)`` switching sequences, the motion index ``sigma_i(k)`` of each robot
-            and step (tube and greedy: ``(N, 1)`` first motions). SPEC section 5 calls this
-            ``modes``; :attr:`modes` reads the same array.
+            and step (``(N, 1)``: the first motions only, from a controller without a horizon).
+            SPEC section 5 calls this ``modes``; :attr:`modes` reads the same array.
         cost: objective value of the plan (``nan`` when there is none).
         status: ``"optimal"``, ``"time_limit"`` (best found within the budget), ``"feasible"``,
             ``"infeasible"``, ``"error"`` or ``"fallback"``.

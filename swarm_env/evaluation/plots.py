@@ -1,6 +1,6 @@
 """Figures of closed-loop episodes in the seed's style, and animations.
 
-Drawing of the scene itself (robots, obstacles, goals, tubes, horizon) lives once in
+Drawing of the scene itself (robots, obstacles, goals, trails, horizon) lives once in
 :func:`swarm_env.render.draw_scene`; this module lays out episodes on top of it. What a
 controller adds to a figure is its plans' ``"overlays"`` (:attr:`Episode.overlays`), passed to
 :func:`~swarm_env.render.draw_scene` by name.
