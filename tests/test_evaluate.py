@@ -12,9 +12,10 @@ from baselines.greedy import GreedyController
 from swarm_env import load_scenario
 from swarm_env.dynamics import step, wrap_angle
 from swarm_env.evaluation.cli import main as swarm_eval
-from swarm_env.evaluation.controller import Controller, Plan
+from swarm_env.evaluation.controller import Controller, Metric, Plan
+from swarm_env.evaluation.plots import animate_episode, plot_episode
 from swarm_env.evaluation.runner import constraint_violations, evaluate, run_episode
-from swarm_env.geometry import min_clearances
+from swarm_env.geometry import face_normals, min_clearances, polygon_vertices
 
 REQUIRED_EPISODE_KEYS = {
     "seed",
@@ -196,3 +197,92 @@ def test_swarm_eval_all_prints_one_row_per_controller(tmp_path, capsys):
     assert [r["controller"] for r in data["results"]] == ["greedy", "nominal"]
     table = capsys.readouterr().out
     assert "| greedy |" in table and "| nominal |" in table
+
+
+class _Reporting(Controller):
+    """Spins, reporting step ``t``'s value ``v_t = (3, 1, 4, 1, 5, ...)[t]`` under every reduction."""
+
+    name = "reporting"
+    settings_class = object
+    faces = 5
+    VALUES = (3, 1, 4, 1, 5, 9, 2, 6)
+
+    def reset(self):
+        super().reset()
+        self.t = 0
+
+    def plan(self, poses):
+        v = self.VALUES[self.t]
+        self.t += 1
+        metrics = {name: Metric(v, name, digits=None) for name in ("sum", "max", "min", "last", "rate")}
+        info = {"metrics": {f"v_{k}": m for k, m in metrics.items()}, "overlays": {"references": poses[:, :2] + 0.1}}
+        return Plan(np.zeros((len(poses), 1), dtype=np.int64), 0.0, "optimal", info=info)
+
+
+def test_a_controllers_metrics_are_reduced_by_name_and_its_overlays_kept_per_step(tmp_path):
+    scenario = load_scenario("thesis")
+    steps = len(_Reporting.VALUES)
+    episode = run_episode(_Reporting(scenario), scenario, seed=0, max_steps=steps)
+    record, values = episode.record, _Reporting.VALUES
+    assert [k for k in record if k.startswith("v_")] == ["v_sum", "v_max", "v_min", "v_last", "v_rate"]
+    assert (record["v_sum"], record["v_max"], record["v_min"], record["v_last"]) == (31, 9, 1, 6)
+    assert record["v_rate"] == sum(values) / (steps * scenario.n_robots)
+    assert len(episode.overlays) == steps
+    np.testing.assert_array_equal(episode.overlays[0]["references"], scenario.starts[:, :2] + 0.1)
+    assert plot_episode(episode, scenario, tmp_path / "e.png").stat().st_size > 0
+    assert animate_episode(episode, scenario, tmp_path / "e.gif", frames=3).stat().st_size > 0
+
+
+def test_constraint_violations_are_counted_against_the_controllers_faces():
+    # the lone robot sits inside a corner of the pentagon around the obstacle, outside its octagon
+    rho = 0.05 + 0.055
+    corner = polygon_vertices(np.zeros(2), rho, face_normals(5))[0]
+    assert rho / np.cos(np.pi / 8) < 0.93 * np.linalg.norm(corner) < rho / np.cos(np.pi / 5)
+    scenario = _lone_robot(goal=(0.8, 0.0), obstacles=[(tuple(-0.93 * corner), 0.05)])
+
+    class Octagons(_Reporting):
+        faces = 8
+
+    records = {
+        cls.faces: run_episode(cls(scenario), scenario, seed=0, max_steps=4).record for cls in (_Reporting, Octagons)
+    }
+    assert records[5]["constraint_violation_rate"] == 1.0 and records[8]["constraint_violation_rate"] == 0.0
+    assert records[5]["collisions"] == 0
+
+
+def test_a_metric_is_checked_where_it_is_made_and_where_it_is_merged(tmp_path):
+    with pytest.raises(
+        ValueError, match=r"^reduce: expected one of \('sum', 'max', 'min', 'last', 'rate'\), got 'mean'$"
+    ):
+        Metric(1.0, "mean")
+    with pytest.raises(ValueError, match=r"^digits: expected a non-negative integer or None, got -1$"):
+        Metric(1.0, digits=-1)
+    scenario = load_scenario("thesis")
+
+    class Clashing(_Reporting):
+        def plan(self, poses):
+            plan = super().plan(poses)
+            plan.info["metrics"] = {"steps": Metric(1.0)}
+            return plan
+
+    with pytest.raises(ValueError, match="metrics: 'steps' is a field of every record"):
+        run_episode(Clashing(scenario), scenario, seed=0, max_steps=2)
+
+    class Untyped(_Reporting):
+        def plan(self, poses):
+            plan = super().plan(poses)
+            plan.info["metrics"] = {"raw": 1.0}
+            return plan
+
+    with pytest.raises(ValueError, match="metrics: 'raw': expected a Metric, got float"):
+        run_episode(Untyped(scenario), scenario, seed=0, max_steps=2)
+
+    class Scribbling(_Reporting):
+        def plan(self, poses):
+            plan = super().plan(poses)
+            plan.info["overlays"] = {"scribble": poses}
+            return plan
+
+    episode = run_episode(Scribbling(scenario), scenario, seed=0, max_steps=2)
+    with pytest.raises(ValueError, match=r"overlays: 'scribble' is not something draw_scene draws"):
+        plot_episode(episode, scenario, tmp_path / "e.png")

@@ -20,6 +20,8 @@ import pytest
 
 from baselines.guide import GeodesicGuide
 from baselines.mpc import NominalMPC, RobustMPC, StochasticMPC
+from baselines.problem import SwitchingProblem, first_motion_table
+from baselines.search import solve
 from baselines.settings import SwitchingSettings
 from baselines.strategies import (
     BallMargin,
@@ -333,6 +335,26 @@ def test_sequence_table_starts_with_all_spin_and_blocking_holds_motions():
     assert not ctrl.problem.sequences[0].any()
     assert np.all(ctrl.problem.sequences[:, 0] == ctrl.problem.sequences[:, 1])
     assert np.all(ctrl.problem.sequences[:, 2] == ctrl.problem.sequences[:, 3])
+
+
+def test_the_public_problem_and_search_are_the_controller_and_check_their_table():
+    ctrl = NominalMPC("thesis", time_limit=10.0)
+    problem, poses = ctrl.problem, THESIS.starts
+    positions = problem.predict(poses)
+    costs, feasible = problem.sequence_costs(positions), problem.obstacle_feasible(poses, positions)
+    solution = solve(problem, positions, costs, feasible, math.inf)
+    plan = ctrl.plan(poses)
+    np.testing.assert_array_equal(problem.sequences[solution.choice], plan.motions)
+    assert solution.status == plan.status == "optimal"
+    np.testing.assert_array_equal(problem.predicted_poses(poses, positions, solution.choice), plan.predicted)
+    # a variant passes its own table: "motion m, then spin"
+    design, settings = ctrl.strategies(THESIS, ctrl.settings), SwitchingSettings(horizon=2)
+    one = SwitchingProblem(THESIS, SwitchingSettings(horizon=3), design, first_motion_table(2, 3))
+    np.testing.assert_array_equal(one.sequences, [[0, 0, 0], [1, 0, 0]])
+    with pytest.raises(ValueError, match=r"^sequences: expected motion indices in \[0, 2\), got int64 values$"):
+        SwitchingProblem(THESIS, settings, design, np.array([[0, 2]]))
+    with pytest.raises(ValueError, match=r"^sequences: expected a table \(S >= 1, horizon = 2\), got shape \(1, 3\)$"):
+        SwitchingProblem(THESIS, settings, design, np.zeros((1, 3), dtype=np.int64))
 
 
 # -- fallback, infeasibility ---------------------------------------------------------------
