@@ -20,4 +20,3 @@ def test_the_committed_report_is_rebuilt_from_its_lines(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "scaling.md").read_text() == (RESULTS / "scaling.md").read_text()
     assert "| distributed | 96 | 20 | 600 |" in proc.stdout
-

@@ -8,7 +8,7 @@ import pytest
 from scipy.stats import norm
 
 from baselines.experiments.calibrate import CalibrationSettings, calibrate, main, plan_constraints
-from baselines.switching import StochasticMPC
+from baselines.mpc import StochasticMPC
 from swarm_env import load_scenario
 
 SMALL = {"samples": 1500, "states": 40, "episodes": 1, "max_steps": 400}

@@ -5,11 +5,12 @@ cost (13) and the constraint tightening (14). This command runs each half alone,
 with and without the geodesic terminal cost, and at longer horizons, under bounded
 multiplicative disturbances of magnitude 0.4, on the thesis layout (``--seeds`` disturbance
 seeds) and on generated thesis-like layouts (one seed each; how many: :attr:`Config.layouts`,
-or ``--layouts`` for every config), through the sweep runner. Every finished episode is appended to ``OUT/episodes.jsonl.gz`` and a rerun resumes
-from it, so the command can be stopped and continued; ``OUT/seconds.txt`` keeps the wall seconds
-per episode of each config as measured when it ran, and ``--report-only`` rewrites
-``OUT/ablation.md`` and ``OUT/ablation.png`` from the lines alone. ``OUT`` is
-``results/ablation`` unless ``--out`` says otherwise::
+or ``--layouts`` for every config), through the sweep runner. Every finished episode is
+appended to ``OUT/episodes.jsonl.gz`` and a rerun resumes from it, so the command can be
+stopped and continued; ``OUT/seconds.txt`` keeps the wall seconds per episode of each config
+as measured when it ran, and ``--report-only`` rewrites ``OUT/ablation.md`` and
+``OUT/ablation.png`` from the lines alone. ``OUT`` is ``results/ablation`` unless ``--out``
+says otherwise::
 
     swarm-ablation                                   # every config, resumable: the committed results/ablation
     swarm-ablation --configs full,tightening_only    # a subset, in that order

@@ -38,7 +38,7 @@ import numpy as np
 from scipy.stats import norm
 
 from baselines.experiments.calibrate_report import format_report, plot_report
-from baselines.switching import StochasticMPC
+from baselines.mpc import StochasticMPC
 from swarm_env.dynamics import disturbed_step, draw_noise
 from swarm_env.evaluation import flags
 from swarm_env.evaluation.controller import APPLIED_STATUSES as APPLIED
@@ -154,7 +154,7 @@ class ChanceConstraints:
 def plan_constraints(ctrl: StochasticMPC, plan: Plan) -> ChanceConstraints:
     """The chance constraints of ``ctrl``'s ``plan``: one face per (robot, obstacle or robot, step) with a variance."""
     sc = ctrl.scenario
-    var = ctrl.uncertainty[plan.info["sequence_index"]]  # (N, N_p), eq. (15)
+    var = ctrl.problem.uncertainty[plan.info["sequence_index"]]  # (N, N_p), eq. (15)
     mu = plan.predicted[:, 1:, :2]  # (N, N_p, 2)
     normals = face_normals(ctrl.settings.faces)
     n, horizon = var.shape
@@ -167,7 +167,7 @@ def plan_constraints(ctrl: StochasticMPC, plan: Plan) -> ChanceConstraints:
         k.append(np.tile(steps, n))
         bound.append(offsets)
         sigma2.append(var.ravel())
-        tight.append(ctrl.margin.single(var).ravel())
+        tight.append(ctrl.problem.margin.single(var).ravel())
     i, j = np.triu_indices(n, k=1)
     if len(i):
         a.append(np.repeat(i, horizon))
@@ -175,7 +175,7 @@ def plan_constraints(ctrl: StochasticMPC, plan: Plan) -> ChanceConstraints:
         k.append(np.tile(steps, len(i)))
         bound.append(np.zeros(len(normals)) + 2 * sc.robot.radius)
         sigma2.append((var[i] + var[j]).ravel())
-        tight.append(ctrl.margin.pair(var[i], var[j]).ravel())
+        tight.append(ctrl.problem.margin.pair(var[i], var[j]).ravel())
     if not a:
         return _empty()
     a, b, k = np.concatenate(a), np.concatenate(b), np.concatenate(k)
