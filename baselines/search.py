@@ -33,8 +33,11 @@ from baselines.problem import SwitchingProblem
 
 
 class GroupSolver(Protocol):
-    """What :func:`solve` asks of a coupled-group solver, built as
-    ``cls(problem, group, edges, positions, costs, feasible, pair_offsets)``."""
+    """What :func:`solve` asks of a coupled-group solver.
+
+    It is built as ``cls(problem, group, edges, positions, costs, feasible, pair_offsets)`` (the
+    arguments of :class:`~baselines.branch_and_bound.GroupSearch`) for each coupled group.
+    """
 
     nodes: int
     """Search nodes spent (reported in the plan's ``info``)."""
@@ -102,6 +105,11 @@ def solve(
             constraint of robots ``a, b`` (the barrier certificate's ``(1 - gamma) h(x)``);
             ``None``: no offset.
         infeasible_reason: the reason given when a robot has no feasible sequence at all.
+
+    Returns:
+        The :class:`Solution`: a row of ``problem.sequences`` per robot once every pair
+        constraint holds, or no choice (with the reason) when a robot or a group has no
+        feasible plan, or none within the deadline.
     """
     n = len(positions)
     alone = np.flatnonzero(~feasible.any(axis=1))
