@@ -33,7 +33,7 @@ extensions = [
 
 source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
 root_doc = "index"
-exclude_patterns = ["_build", "ablation", "calibration", "rl", "scaling", "scenarios", "thesis"]
+exclude_patterns = ["_build"]
 templates_path = ["_templates"]
 
 html_theme = "furo"

@@ -122,6 +122,10 @@ def _parse(dom: str) -> _Page:
 def test_the_site_builds_without_warnings(site: Path) -> None:
     for page in ("index.html", *MAIN_PAGES):
         assert (site / page).is_file(), f"{page} was not built"
+    # Every Markdown file under docs/ is a page of the site: none is left out of the build.
+    sources = [p.relative_to(DOCS) for p in DOCS.rglob("*.md") if not p.relative_to(DOCS).as_posix().startswith("_")]
+    unbuilt = [str(p) for p in sources if not (site / p.with_suffix(".html")).is_file()]
+    assert not unbuilt, f"Markdown under docs/ that is not a page of the site: {unbuilt}"
 
 
 def test_the_index_renders_with_the_navigation(site: Path) -> None:
