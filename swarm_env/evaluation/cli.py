@@ -43,7 +43,7 @@ def _settings_classes(names: list[str]) -> tuple[dict[str, type], list[str]]:
     return classes, missing
 
 
-def _add_settings_flags(group: argparse._ArgumentGroup, classes: dict[str, type]) -> dict[str, list[str]]:
+def _add_settings_flags(group: flags.ArgumentAdder, classes: dict[str, type]) -> dict[str, list[str]]:
     """One flag per setting of the given controllers, built from their settings dataclasses.
 
     Returns:
@@ -154,7 +154,9 @@ def build_parser(controllers: list[str] | None = None) -> tuple[argparse.Argumen
     )
     parser.add_argument("--ray", action="store_true", help="run the episodes on Ray (extra 'cluster'; local Ray)")
     parser.add_argument("--ray-address", help="with --ray: address of a running Ray cluster (default: start one)")
-    parser.add_argument("--results", type=Path, help="append one JSON line per finished episode to this .jsonl file")
+    parser.add_argument(
+        "--results", type=Path, help="append one JSON line per finished episode to this .jsonl or .jsonl.gz file"
+    )
     parser.add_argument("--resume", action="store_true", help="with --results: skip the episodes the file holds")
     parser.add_argument("--json", type=Path, help="write the JSON report (computed from the episode lines) here")
     parser.add_argument(

@@ -21,7 +21,7 @@ import textwrap
 import types
 import typing
 from functools import cache
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 _SCALARS = (bool, int, float, str)
 
@@ -121,9 +121,14 @@ def describe_default(value: Any) -> str:
     return "none" if value is None else str(value)
 
 
-def add_dataclass_arguments(
-    parser: argparse.ArgumentParser | argparse._ArgumentGroup, cls: type, defaults: bool = True
-) -> list[str]:
+class ArgumentAdder(Protocol):
+    """What flags are added to: an ``argparse.ArgumentParser`` or one of its argument groups."""
+
+    def add_argument(self, *args: Any, **kwargs: Any) -> argparse.Action:
+        """Add one flag, as :meth:`argparse.ArgumentParser.add_argument`."""
+
+
+def add_dataclass_arguments(parser: ArgumentAdder, cls: type, defaults: bool = True) -> list[str]:
     """Add one flag per field of dataclass ``cls``; returns the field names.
 
     Args:
