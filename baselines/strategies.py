@@ -166,8 +166,11 @@ def per_motion(name: str, value: float | tuple[float, ...] | None, scenario: Sce
     Args:
         name: the setting's name, for the error message.
         value: ``None``: the scenario disturbance's own bound or variance; a tuple: one value
-            per motion, as is; a number: the value of the fastest motion, scaled by
-            ``(|v_sigma| / max |v|)^power`` for the others.
+            per motion, as is; a number: the value of the most displaced motion, spread over the
+            others as the scenario's disturbance kind says
+            (:meth:`swarm_env.disturbances.Disturbance.per_motion`: scaled by
+            ``(|v_sigma| / a_1)^power`` under multiplicative noise, the same in every motion
+            under additive noise).
         scenario: the motions and the disturbance.
         power: 1 for a displacement bound, 2 for a variance.
 
@@ -176,13 +179,11 @@ def per_motion(name: str, value: float | tuple[float, ...] | None, scenario: Sce
     """
     if power not in (1, 2):
         raise ValueError(f"power: expected 1 (a bound) or 2 (a variance), got {power!r}")
-    speeds = scenario.robot.v
+    speeds, d = scenario.robot.v, scenario.disturbance
     if value is None:
-        d = scenario.disturbance
         return d.displacement_bound(speeds, scenario.dt) if power == 1 else d.variance(speeds, scenario.dt)
     if isinstance(value, tuple):
         if len(value) != len(speeds):
             raise ValueError(f"{name}: expected {len(speeds)} values (one per motion), got {list(value)!r}")
         return np.array(value, dtype=np.float64)
-    top = float(np.max(np.abs(speeds)))
-    return value * (np.abs(speeds) / top) ** power if top > 0 else np.zeros(len(speeds))
+    return d.per_motion(value, speeds, scenario.dt, power)

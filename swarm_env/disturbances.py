@@ -58,6 +58,18 @@ class DisturbanceModel(ABC):
         """
         return noise_distribution(distribution).variance(self.displacement_bound(magnitude, v, dt))
 
+    def motion_profile(self, v: np.ndarray, dt: float) -> np.ndarray:
+        """How the bound depends on the motion: ``(M,)`` factors, the largest 1 (all 0: never displaced).
+
+        A single number given as a bound (a controller's ``disturbance_bound``) is the bound of
+        the most displaced motion; the others get it times their factor
+        (:meth:`Disturbance.per_motion`). The shape of this kind's own :meth:`displacement_bound`
+        at unit magnitude, so a new kind needs nothing more.
+        """
+        bound = self.displacement_bound(1.0, v, dt)
+        top = float(np.max(bound, initial=0.0))
+        return bound / top if top > 0 else np.zeros_like(bound)
+
 
 class NoDisturbance(DisturbanceModel):
     """The nominal step, eq. (8): no random numbers, no bounds."""
@@ -73,6 +85,10 @@ class NoDisturbance(DisturbanceModel):
     def displacement_bound(self, magnitude: float, v: np.ndarray, dt: float) -> np.ndarray:
         """Zero in every motion."""
         return np.zeros_like(np.asarray(v, dtype=np.float64))
+
+    def motion_profile(self, v: np.ndarray, dt: float) -> np.ndarray:
+        """``|v_sigma| / a_1``: a bound set for a disturbance the simulation does not draw is the seed's, eq. (6)."""
+        return _speed_profile(v)
 
 
 class MultiplicativeDisturbance(DisturbanceModel):
@@ -91,6 +107,10 @@ class MultiplicativeDisturbance(DisturbanceModel):
         """``magnitude * |v_sigma| * T``: the seed's ``sigma(k) D_M`` (0 for a spinning motion)."""
         return magnitude * np.abs(np.asarray(v, dtype=np.float64)) * dt
 
+    def motion_profile(self, v: np.ndarray, dt: float) -> np.ndarray:
+        """``|v_sigma| / a_1``: the displacement scales with the speed (0 for a spinning motion)."""
+        return _speed_profile(v)
+
 
 class AdditiveDisturbance(DisturbanceModel):
     """Eq. (7): ``p+ = p + Delta + T d``, an external push (m/s) present in every motion."""
@@ -102,6 +122,17 @@ class AdditiveDisturbance(DisturbanceModel):
     def displacement_bound(self, magnitude: float, v: np.ndarray, dt: float) -> np.ndarray:
         """``magnitude * T`` in every motion, spinning included."""
         return np.full_like(np.asarray(v, dtype=np.float64), magnitude * dt)
+
+    def motion_profile(self, v: np.ndarray, dt: float) -> np.ndarray:
+        """1 in every motion: the push does not depend on the motion, spinning included."""
+        return np.ones_like(np.asarray(v, dtype=np.float64))
+
+
+def _speed_profile(v: np.ndarray) -> np.ndarray:
+    """``|v_sigma| / max |v|`` (all 0 when no motion translates)."""
+    speed = np.abs(np.asarray(v, dtype=np.float64))
+    top = float(np.max(speed, initial=0.0))
+    return speed / top if top > 0 else np.zeros_like(speed)
 
 
 DISTURBANCES: Plugins[DisturbanceModel] = Plugins(
@@ -177,3 +208,19 @@ class Disturbance:
     def variance(self, v: np.ndarray, dt: float) -> np.ndarray:
         """Per-motion, per-axis position variance ``Sigma_D`` added in one step, ``(M,)``."""
         return self.model.variance(self.magnitude, self.distribution, v, dt)
+
+    def per_motion(self, value: float, v: np.ndarray, dt: float, power: int = 1) -> np.ndarray:
+        """A single bound (``power`` 1) or variance (``power`` 2) ``value`` spread over the motions, ``(M,)``.
+
+        ``value`` is that of the most displaced motion; motion ``m`` gets
+        ``value * profile(m)^power`` with this kind's :meth:`DisturbanceModel.motion_profile`:
+        multiplicative (and ``none``) scale it by ``|v_sigma| / a_1`` (spinning gets 0),
+        additive keeps it in every motion (spinning included). The one rule every controller's
+        scalar ``disturbance_bound`` or ``variance`` follows.
+
+        Raises:
+            ValueError: ``power`` not 1 or 2.
+        """
+        if power not in (1, 2):
+            raise ValueError(f"power: expected 1 (a bound) or 2 (a variance), got {power!r}")
+        return value * self.model.motion_profile(v, dt) ** power

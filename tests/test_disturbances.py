@@ -9,6 +9,7 @@ from swarm_env import Disturbance, load_scenario
 from swarm_env.disturbances import (
     DISTURBANCES,
     AdditiveDisturbance,
+    DisturbanceModel,
     MultiplicativeDisturbance,
     NoDisturbance,
     disturbance_kinds,
@@ -82,6 +83,73 @@ def test_the_record_delegates_to_its_kinds_model():
     assert isinstance(record.model, MultiplicativeDisturbance)
     np.testing.assert_array_equal(record.displacement_bound(V, DT), record.model.displacement_bound(0.4, V, DT))
     np.testing.assert_array_equal(record.variance(V, DT), record.model.variance(0.4, "gaussian", V, DT))
+
+
+# Three motions: spinning, the fastest (|v| = a_1 = 0.17 m/s) and half as fast.
+V3 = np.array([0.0, -0.17, 0.085])
+
+
+def test_a_single_bound_is_scaled_by_speed_under_multiplicative_noise():
+    # 0.01 m for the fastest motion: 0.01 * 0.085 / 0.17 = 0.005 m for the slower one, 0 for spinning.
+    d = Disturbance("multiplicative", magnitude=0.4)
+    np.testing.assert_allclose(d.per_motion(0.01, V3, DT), [0.0, 0.01, 0.005], rtol=1e-12, atol=0)
+    # A variance scales with the square of the speed: 1e-4 * (1 / 2)^2 = 2.5e-5 m^2.
+    np.testing.assert_allclose(d.per_motion(1e-4, V3, DT, power=2), [0.0, 1e-4, 2.5e-5], rtol=1e-12, atol=0)
+    # The scenario's own bound has the same shape: 0.4 * |v| * T.
+    np.testing.assert_allclose(d.per_motion(0.0068, V3, DT), d.displacement_bound(V3, DT), rtol=1e-12, atol=0)
+
+
+def test_a_single_bound_is_the_same_in_every_motion_under_additive_noise():
+    # The push does not depend on the motion: spinning gets the whole 0.01 m (and 1e-4 m^2).
+    d = Disturbance("additive", magnitude=0.05)
+    np.testing.assert_array_equal(d.per_motion(0.01, V3, DT), [0.01, 0.01, 0.01])
+    np.testing.assert_array_equal(d.per_motion(1e-4, V3, DT, power=2), [1e-4, 1e-4, 1e-4])
+    np.testing.assert_allclose(d.per_motion(0.005, V3, DT), d.displacement_bound(V3, DT), rtol=1e-12)
+
+
+def test_a_single_bound_without_a_simulated_disturbance_follows_the_seed_s_speed_scaling():
+    # kind "none" draws nothing; a bound set anyway is the seed's sigma(k) D_M, eq. (6).
+    d = Disturbance("none")
+    np.testing.assert_allclose(d.per_motion(0.01, V3, DT), [0.0, 0.01, 0.005], rtol=1e-12, atol=0)
+    np.testing.assert_array_equal(Disturbance("none").per_motion(0.01, np.zeros(2), DT), [0.0, 0.0])
+    with pytest.raises(ValueError, match="power: expected 1 .* got 3"):
+        d.per_motion(0.01, V3, DT, power=3)
+
+
+def test_a_new_kind_s_profile_is_the_shape_of_its_own_bound():
+    class Headwind(DisturbanceModel):
+        """A test kind: ``magnitude * (0.1 + |v|) * T``, so spinning is displaced by a tenth of a unit."""
+
+        def displace(self, poses, nominal, d, dt):
+            return nominal[..., :2]
+
+        def displacement_bound(self, magnitude, v, dt):
+            return magnitude * (0.1 + np.abs(np.asarray(v, dtype=np.float64))) * dt
+
+    # bound at unit magnitude (0.01, 0.027, 0.0185) m, divided by its largest
+    np.testing.assert_allclose(Headwind().motion_profile(V3, DT), [0.1 / 0.27, 1.0, 0.185 / 0.27], rtol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("kind", "expected"), [("multiplicative", [0.0, 0.01]), ("additive", [0.01, 0.01]), ("none", [0.0, 0.01])]
+)
+def test_every_controller_spreads_a_single_bound_as_the_kind_says(kind, expected):
+    from baselines.cbf import CBFController
+    from baselines.distributed import DistributedMPC
+    from baselines.mpc import RobustMPC, StochasticMPC
+    from baselines.shield import Shield
+
+    scenario = load_scenario("thesis").with_overrides(disturbance=kind, magnitude=0.05)
+    for controller in (
+        RobustMPC(scenario, disturbance_bound=0.01),
+        Shield(scenario, disturbance_bound=0.01),
+        CBFController(scenario, disturbance_bound=0.01),
+    ):
+        np.testing.assert_allclose(controller.disturbance_bound, expected, rtol=1e-12, atol=0)
+    variance = StochasticMPC(scenario, variance=1e-4).variance
+    np.testing.assert_allclose(variance, np.square(expected), rtol=1e-12, atol=0)  # (0.01 m)^2 = 1e-4 m^2
+    distributed = DistributedMPC(scenario, strategy="robust", disturbance_bound=0.01)
+    np.testing.assert_allclose(distributed.problem.propagation.bound, expected, rtol=1e-12, atol=0)
 
 
 STEADY = """
