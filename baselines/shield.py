@@ -61,8 +61,9 @@ class ShieldSettings(SwitchingSettings):
     horizon: int = 1
     """Steps the check covers: the proposed motion, then spinning (1 suffices under multiplicative disturbance)."""
     disturbance_bound: float | tuple[float, ...] | None = None
-    """D_M per step: None from the scenario's disturbance; a number for the fastest motion (scaled by speed);
-    a list, one per motion."""
+    """D_M per step: None from the scenario's disturbance; a number for the most displaced motion, spread as the
+    disturbance kind says (scaled by speed when multiplicative, the same in every motion when additive); a list,
+    one per motion."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -162,13 +163,23 @@ class ShieldedController(Controller):
         self.inner.seed(seed)
 
     def plan(self, poses: np.ndarray) -> Plan:
-        """The inner controller's plan, its first motions shielded."""
-        proposal = self.inner.plan(poses)
-        if proposal.status not in APPLIED_STATUSES:
-            return proposal  # the evaluator spins every robot, which the shield would allow anyway
+        """The inner controller's plan, its first motions shielded.
+
+        A proposal that failed (a status that is not applied, or an exception) is applied as every
+        robot spinning, and that joint motion is shielded like any other: under additive noise
+        spinning drifts and may be unsafe while a safe joint motion exists. When the shield keeps
+        the all-spin, the inner plan is returned (its status counts the fallback); when it
+        overrides it, the plan is ``"feasible"`` and ``info["inner_status"]`` keeps the failure.
+        """
+        try:
+            proposal = self.inner.plan(poses)
+        except Exception as err:  # noqa: BLE001 - a failed proposal is shielded, not passed through
+            self.stats.errors.append(f"{type(err).__name__}: {err}")
+            proposal = Plan.fallback(len(poses), status="error")
+        failed = proposal.status not in APPLIED_STATUSES
         probabilities = getattr(self.inner, "probabilities", None)
-        preference = probabilities(poses) if callable(probabilities) else None
-        proposed = proposal.motions[:, 0]
+        preference = probabilities(poses) if callable(probabilities) and not failed else None
+        proposed = np.full(len(poses), SAFE_MOTION, dtype=np.int64) if failed else proposal.motions[:, 0]
         start = time.perf_counter()
         motions, status, search = self.engine.shield(poses, proposed, preference)
         self.shield_ms.append((time.perf_counter() - start) * 1e3)
@@ -180,8 +191,10 @@ class ShieldedController(Controller):
             "override_rate": Metric(count, "rate", digits=5),
         }
         info = {**proposal.info, "overridden": overridden, "shield_status": status, "metrics": metrics}
+        if failed:
+            info["inner_status"] = proposal.status
         if status not in APPLIED_STATUSES:
-            return Plan.fallback(len(poses), status=status, **info, **search)
-        if not info["overridden"].any():
+            return dataclasses.replace(Plan.fallback(len(poses), status=status), info={**info, **search})
+        if not count:
             return dataclasses.replace(proposal, info=info)
         return Plan(motions[:, None].astype(np.int64), proposal.cost, "feasible", info=info)

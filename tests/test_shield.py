@@ -13,6 +13,7 @@ from baselines.shield import Shield, ShieldedController
 from swarm_env import builtin_scenarios, load_scenario, random_scenario
 from swarm_env.dynamics import step
 from swarm_env.evaluation import run_episode
+from swarm_env.evaluation.controller import Plan
 from swarm_env.evaluation.sweep import grid, run_sweep
 from swarm_env.geometry import face_normals, polytope_margin
 
@@ -121,3 +122,74 @@ def test_the_spinning_floor_is_always_available_under_multiplicative_disturbance
     assert shielded.engine.disturbance_bound[0] == 0.0 and shielded.name == "random+shield"
     episode = run_episode(shielded, scenario, seed=1, max_steps=200)
     assert episode.record["collisions"] == 0 and episode.record["fallbacks"] == 0
+
+
+ADDITIVE = {"disturbance": "additive", "distribution": "bounded", "magnitude": 0.05}  # D = 0.005 m per step
+
+
+class _Failing(NominalMPC):
+    """A proposer whose every plan fails (``status``), or raises when ``status`` is ``None``."""
+
+    def __init__(self, scenario, status):
+        super().__init__(scenario)
+        self.failure = status
+
+    def plan(self, poses):
+        if self.failure is None:
+            raise RuntimeError("no plan")
+        return Plan.fallback(len(poses), status=self.failure, reason="the proposer's own failure")
+
+
+def _beside_an_obstacle(scenario, gap):
+    """Robot 0 ``gap`` m outside the first obstacle's octagon, right below it, facing it (backing off moves away)."""
+    poses = scenario.starts.copy()
+    centre = scenario.obstacle_centers[0]
+    rho = scenario.obstacle_radii[0] + scenario.robot.radius
+    poses[0] = [centre[0], centre[1] - rho - gap, np.pi / 2]
+    return poses
+
+
+@pytest.mark.parametrize("failure", ["infeasible", "error", None])
+def test_a_failed_proposal_is_shielded_like_any_unsafe_one(failure):
+    scenario = load_scenario("thesis").with_overrides(**ADDITIVE)
+    shielded = ShieldedController(_Failing(scenario, failure))
+    poses = _beside_an_obstacle(scenario, gap=0.002)
+    bound = shielded.engine.disturbance_bound
+    np.testing.assert_allclose(bound, [0.005, 0.005], rtol=1e-12)  # spinning drifts too
+    centre, rho, normals = (
+        scenario.obstacle_centers[0],
+        scenario.obstacle_radii[0] + scenario.robot.radius,
+        face_normals(8),
+    )
+    backed = step(poses[0], scenario.robot.v[1], scenario.robot.omega[1], scenario.dt)[:2]
+    assert polytope_margin(poses[0, :2], centre, rho, normals) < bound[0]  # spinning there may drift into it
+    assert polytope_margin(backed, centre, rho, normals) >= bound[1]  # backing off clears it by D
+    plan = shielded.plan(poses)
+    assert plan.status == "feasible" and plan.info["inner_status"] == (failure or "error")
+    assert plan.motions[:, 0].tolist() == [1, 0, 0] and plan.info["overridden"].tolist() == [True, False, False]
+    assert _safe_additive(scenario, poses, plan.motions[:, 0], bound)
+    assert shielded.stats.errors == ([] if failure else ["RuntimeError: no plan"])
+
+
+def test_a_failed_proposal_whose_all_spin_is_safe_keeps_its_status():
+    scenario = load_scenario("thesis").with_overrides(**ADDITIVE)
+    shielded = ShieldedController(_Failing(scenario, "infeasible"))
+    plan = shielded.plan(_beside_an_obstacle(scenario, gap=0.05))
+    assert plan.status == "infeasible" and not plan.info["overridden"].any()  # spun, checked, counted as a fallback
+    episode = run_episode(shielded, scenario, seed=0, max_steps=5)
+    assert episode.record["fallbacks"] == 5 and episode.record["overridden_robot_steps"] == 0
+
+
+def _safe_additive(scenario, poses, motions, bound, faces=8):
+    """Independent check of the one-step safe set when every motion, spinning included, is displaced."""
+    robot = scenario.robot
+    nxt = step(poses, robot.v[motions], robot.omega[motions], scenario.dt)[:, :2]
+    d, normals = bound[motions], face_normals(faces)
+    for i in range(len(poses)):
+        for c, r in zip(scenario.obstacle_centers, scenario.obstacle_radii, strict=True):
+            if polytope_margin(nxt[i], c, r + robot.radius, normals) < d[i]:
+                return False
+    return all(
+        polytope_margin(nxt[i], nxt[j], 2 * robot.radius, normals) >= d[i] + d[j]
+        for i, j in itertools.combinations(range(len(poses)), 2)
+    )
