@@ -59,7 +59,8 @@ class ShieldSettings(SwitchingSettings):
     """Settings of the shield (``[controllers.shield]`` of a scenario)."""
 
     horizon: int = 1
-    """Steps the check covers: the proposed motion, then spinning (1 suffices under multiplicative disturbance)."""
+    """Steps H the check covers: the proposed motion, then H - 1 steps of spinning (1 suffices under multiplicative
+    disturbance)."""
     disturbance_bound: float | tuple[float, ...] | None = None
     """D_M per step: None from the scenario's disturbance; a number for the most displaced motion, spread as the
     disturbance kind says (scaled by speed when multiplicative, the same in every motion when additive); a list,

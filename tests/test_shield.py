@@ -1,6 +1,8 @@
 """The safety shield: proposals kept when safe, minimal exact overrides otherwise, no collision behind it."""
 
+import dataclasses
 import itertools
+import json
 
 import numpy as np
 import pytest
@@ -9,12 +11,13 @@ from hypothesis import strategies as st
 
 from baselines.mpc import NominalMPC
 from baselines.random_policy import RandomController
-from baselines.shield import Shield, ShieldedController
+from baselines.shield import Shield, ShieldedController, ShieldSettings
 from swarm_env import builtin_scenarios, load_scenario, random_scenario
 from swarm_env.dynamics import step
 from swarm_env.evaluation import run_episode
+from swarm_env.evaluation.cli import build_parser, main
 from swarm_env.evaluation.controller import Plan
-from swarm_env.evaluation.sweep import grid, run_sweep
+from swarm_env.evaluation.sweep import build, grid, run_sweep
 from swarm_env.geometry import face_normals, polytope_margin
 
 BOUNDED = {"disturbance": "multiplicative", "distribution": "bounded", "magnitude": 0.4}
@@ -193,3 +196,25 @@ def _safe_additive(scenario, poses, motions, bound, faces=8):
         polytope_margin(nxt[i], nxt[j], 2 * robot.radius, normals) >= d[i] + d[j]
         for i, j in itertools.combinations(range(len(poses)), 2)
     )
+
+
+def test_every_shield_setting_has_a_flag_of_its_own_apart_from_the_controller_s(tmp_path, capsys):
+    parser, _ = build_parser(["nominal"])
+    options = {o for action in parser._actions for o in action.option_strings}
+    assert {f"--shield-{f.name.replace('_', '-')}" for f in dataclasses.fields(ShieldSettings)} <= options
+    runs = {
+        "mpc": ["--horizon", "3"],  # the MPC's horizon; the shield keeps its own
+        "shield": ["--shield-horizon", "2"],
+    }
+    for label, extra in runs.items():
+        out = tmp_path / f"{label}.json"
+        argv = ["--controller", "nominal", "--shield", *extra, "--max-steps", "2", "--workers", "1", "--no-progress"]
+        assert main([*argv, "--json", str(out)]) == 0
+        settings = json.loads(out.read_text())["settings"]
+        expected = {"mpc": (3, 1), "shield": (NominalMPC("thesis").settings.horizon, 2)}[label]
+        assert (settings["horizon"], settings["shield"]["horizon"]) == expected
+    assert main(["--controller", "nominal", "--shield-horizon", "2", "--max-steps", "2"]) == 2
+    assert capsys.readouterr().err.strip().endswith("--shield-horizon: needs --shield")
+    # a sweep's task carries the wrapper's settings in a table under its name, as a scenario does
+    built = build("nominal", load_scenario("thesis"), {"horizon": 3, "shield": {"horizon": 2}}, "shield")
+    assert (built.inner.settings.horizon, built.settings.horizon, built.engine.problem.horizon) == (3, 2, 2)

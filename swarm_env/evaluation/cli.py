@@ -23,7 +23,14 @@ from typing import Any
 
 from swarm_env.disturbances import disturbance_kinds
 from swarm_env.evaluation import flags
-from swarm_env.evaluation.registry import GROUP, controller_class, controller_names, split_name
+from swarm_env.evaluation.registry import (
+    GROUP,
+    controller_class,
+    controller_names,
+    split_name,
+    wrapper_class,
+    wrapper_names,
+)
 from swarm_env.evaluation.report import SCHEMA_ALL, build_result, format_table
 from swarm_env.evaluation.runner import describe_disturbance, run_episode
 from swarm_env.evaluation.sweep import EpisodeTask, build, default_workers, grid, run_sweep
@@ -171,9 +178,40 @@ def build_parser(controllers: list[str] | None = None) -> tuple[argparse.Argumen
     classes, missing = _settings_classes(registered if controllers is None else controllers)
     title = "controller settings (override [controllers.*] of the scenario; passed to the controllers that have them)"
     owners = _add_settings_flags(parser.add_argument_group(title), classes)
+    _add_wrapper_flags(parser)
     if missing:
         parser.epilog += f"; not importable here, settings not listed: {', '.join(missing)}"
     return parser, owners
+
+
+def _wrapper_classes() -> dict[str, type]:
+    """Settings dataclass of each registered wrapper whose class loads."""
+    classes = {}
+    for name in wrapper_names():
+        try:
+            classes[name] = wrapper_class(name).settings_class
+        except ValueError:
+            continue
+    return classes
+
+
+def _add_wrapper_flags(parser: argparse.ArgumentParser) -> None:
+    """``--<wrapper>-<setting>`` for every setting of every wrapper: the wrapper's own, apart from the controllers'."""
+    for name, cls in _wrapper_classes().items():
+        title = f"{name} settings (with --{name}; override [controllers.{name}] of the scenario)"
+        flags.add_dataclass_arguments(parser.add_argument_group(title), cls, defaults=False, prefix=name)
+
+
+def _wrapper_settings(args: argparse.Namespace, wrapper: str | None) -> dict[str, Any]:
+    """The given ``--<wrapper>-<setting>`` flags of the selected wrapper; those of another wrapper are an error."""
+    chosen: dict[str, Any] = {}
+    for name, cls in _wrapper_classes().items():
+        given = flags.given_values(cls, args, prefix=name)
+        if name == wrapper:
+            chosen = given
+        elif given:
+            raise ValueError(f"{flags.flag_name(f'{name}_{next(iter(given))}')}: needs --{name}")
+    return chosen
 
 
 def _selected_controllers(argv: list[str]) -> list[str] | None:
@@ -235,12 +273,15 @@ def _plan(args: argparse.Namespace, owners: dict[str, list[str]]) -> tuple[list[
     given = {name: getattr(args, name) for name in owners if getattr(args, name) is not None}
     names = _controller_names(args.controller)
     wrapper = "shield" if args.shield else None
+    wrapped = _wrapper_settings(args, wrapper)
     groups = [(text, expand_scenarios(text)) for text in dict.fromkeys(args.scenario)]
     settings = {}
     for name in names:
         base, _ = split_name(name)
         cls = controller_class(base).settings_class
         settings[name] = {k: flags.finish_value(cls, k, v) for k, v in given.items() if base in owners[k]}
+        if wrapped:
+            settings[name][wrapper] = wrapped
     heads = {}
     for name in names:
         for group, scenarios in groups:

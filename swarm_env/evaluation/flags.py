@@ -128,7 +128,7 @@ class ArgumentAdder(Protocol):
         """Add one flag, as :meth:`argparse.ArgumentParser.add_argument`."""
 
 
-def add_dataclass_arguments(parser: ArgumentAdder, cls: type, defaults: bool = True) -> list[str]:
+def add_dataclass_arguments(parser: ArgumentAdder, cls: type, defaults: bool = True, prefix: str = "") -> list[str]:
     """Add one flag per field of dataclass ``cls``; returns the field names.
 
     Args:
@@ -136,6 +136,8 @@ def add_dataclass_arguments(parser: ArgumentAdder, cls: type, defaults: bool = T
         cls: the settings dataclass.
         defaults: ``True``: the field defaults are the flags' defaults (a field without one is a
             required flag); ``False``: every flag defaults to ``None`` ("not given").
+        prefix: a namespace for the flags: field ``horizon`` with prefix ``shield`` is the flag
+            ``--shield-horizon``, parsed into ``shield.horizon`` (:func:`given_values` reads them).
     """
     docs = field_docs(cls)
     names = []
@@ -148,9 +150,23 @@ def add_dataclass_arguments(parser: ArgumentAdder, cls: type, defaults: bool = T
         options["default"] = default if defaults and default is not dataclasses.MISSING else None
         text = docs.get(f.name, "")
         options["help"] = f"{text} (default: {describe_default(default)})".strip()
-        parser.add_argument(flag_name(f.name), dest=f.name, **options)
+        if prefix and "action" not in options and "metavar" not in options:
+            options["metavar"] = f.name.upper()  # not the dotted destination
+        flag = flag_name(f"{prefix}_{f.name}" if prefix else f.name)
+        parser.add_argument(flag, dest=_dest(prefix, f.name), **options)
         names.append(f.name)
     return names
+
+
+def _dest(prefix: str, name: str) -> str:
+    """Where a (namespaced) field's flag is parsed to: a dot cannot occur in a field name, so no two collide."""
+    return f"{prefix}.{name}" if prefix else name
+
+
+def given_values(cls: type, namespace: argparse.Namespace, prefix: str = "") -> dict[str, Any]:
+    """The fields of ``cls`` whose flags were given (added with ``defaults=False``), finished to field values."""
+    values = {f.name: getattr(namespace, _dest(prefix, f.name)) for f in dataclasses.fields(cls)}
+    return {name: finish_value(cls, name, value) for name, value in values.items() if value is not None}
 
 
 def dataclass_from_args(cls: type, namespace: argparse.Namespace) -> Any:

@@ -77,15 +77,35 @@ def controller_class(spec: str) -> type[Controller]:
     return CONTROLLERS.load(name)
 
 
+def wrapper_names() -> list[str]:
+    """Every registered wrapper name, sorted (no module is imported)."""
+    return WRAPPERS.names()
+
+
+def wrapper_class(name: str) -> type[Controller]:
+    """The class registered as wrapper ``name``; its ``settings_class`` gives the ``--<name>-<setting>`` flags.
+
+    Raises:
+        ValueError: an unknown wrapper (listing the registered ones) or one whose module cannot be imported.
+    """
+    return WRAPPERS.load(name)
+
+
 def wrap(controller: Controller, name: str, **settings: Any) -> Controller:
     """``controller`` behind the wrapper registered as ``name`` (group ``swarm_env.wrappers``).
 
+    Args:
+        controller: the controller to wrap.
+        name: the wrapper's registered name.
+        **settings: the wrapper's own settings (``swarm-eval --shield-horizon 3``: ``horizon=3``),
+            over the scenario's ``[controllers.<name>]``.
+
     Raises:
-        ValueError: an unknown wrapper, one whose module cannot be imported, or a
-            ``[controllers.*]`` table of the scenario that names no controller or wrapper.
+        ValueError: an unknown wrapper, one whose module cannot be imported, an invalid setting,
+            or a ``[controllers.*]`` table of the scenario that names no controller or wrapper.
     """
     check_settings_sections(controller.scenario)
-    return WRAPPERS.load(name)(controller, **settings)
+    return wrapper_class(name)(controller, **settings)
 
 
 def make_controller(spec: str, scenario: Scenario | str | Path, **settings: Any) -> Controller:

@@ -50,7 +50,8 @@ class EpisodeTask:
         group: the scenario argument this task came from (a range such as ``seed=0..99``
             expands to many scenarios of one group; the report has a row per group).
         seed: seed of the env's disturbance generator.
-        settings: controller settings given on top of the scenario's ``[controllers.*]``.
+        settings: controller settings given on top of the scenario's ``[controllers.*]``; the
+            wrapper's own ones, when given, in a table under its name (``{"shield": {"horizon": 3}}``).
         overrides: disturbance overrides (``disturbance``, ``magnitude``, ...).
         max_steps: episode cap (``None``: the scenario's).
         wrapper: a wrapper around the controller (``"shield"``), or ``None``.
@@ -135,9 +136,14 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
 
 
 def build(name: str, scenario: Scenario, settings: dict[str, Any], wrapper: str | None) -> Controller:
-    """Controller ``name`` with ``settings`` for ``scenario``, behind ``wrapper`` when given."""
-    controller = make_controller(name, scenario, **settings)
-    return wrap(controller, wrapper) if wrapper else controller
+    """Controller ``name`` with ``settings`` for ``scenario``, behind ``wrapper`` when given.
+
+    ``settings[wrapper]`` (a table, as ``[controllers.<wrapper>]`` is in a scenario) holds the
+    wrapper's own settings; the other entries are the controller's.
+    """
+    own = {k: v for k, v in settings.items() if k != wrapper}
+    controller = make_controller(name, scenario, **own)
+    return wrap(controller, wrapper, **settings.get(wrapper, {})) if wrapper else controller
 
 
 def is_gzip(path: Path) -> bool:
