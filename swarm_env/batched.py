@@ -34,6 +34,8 @@ from swarm_env.validation import check_int
 
 #: Steps of unit noise drawn per generator call; part of the random stream's definition.
 NOISE_BLOCK = 64
+#: Attributes of :class:`BatchedParking` that view its pose buffer (rebuilt in a copy, not copied).
+_POSE_VIEWS = ("poses", "_headings", "_stepper")
 
 
 class Motions(NamedTuple):
@@ -133,9 +135,7 @@ class BatchedParking:
         # the clearances of swarm_env.geometry and the observation several times faster at
         # B = 1024 (same values).
         self._stored = np.empty((3, self.num_envs, self.n_robots))
-        self.poses = self._stored.transpose(1, 2, 0)
-        self._headings = self._stored[2]
-        self._stepper = Stepper(self._stored)
+        self._bind_poses()
         self.poses[...] = self.scenario.starts
         self.episode_steps = np.zeros(self.num_envs, dtype=np.int64)
         self._one_step = np.ones(self.num_envs, dtype=np.int64)
@@ -144,6 +144,28 @@ class BatchedParking:
         self._noise_next = np.full(self.num_envs, NOISE_BLOCK, dtype=np.int64)
         self._ended = np.ones(self.num_envs, dtype=bool)
         self._measured = self.task.measure(self.poses)
+
+    def _bind_poses(self) -> None:
+        """The views of the pose buffer ``_stored`` and the stepper that moves the poses in place."""
+        self.poses = self._stored.transpose(1, 2, 0)
+        self._headings = self._stored[2]
+        self._stepper = Stepper(self._stored)
+
+    # A copy (copy.deepcopy, pickle) turns every view into an array of its own: the stepper
+    # would move one copy of the poses while the task measured another. The copy takes the
+    # state the next steps depend on (pose buffer, counters, generators, noise blocks) and
+    # rebuilds the views over its own buffer; the task rebuilds its scratch (Task.__reduce__).
+    def __getstate__(self) -> dict[str, Any]:
+        """The simulator's state without the views of the pose buffer (rebuilt by :meth:`__setstate__`)."""
+        state = self.__dict__.copy()
+        for view in _POSE_VIEWS:
+            del state[view]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Restore ``state`` and rebind the pose views to its buffer."""
+        self.__dict__.update(state)
+        self._bind_poses()
 
     def _build_observation_spaces(self) -> None:
         """Observation spaces, bounds from :func:`swarm_env.task.observation_space` (they depend on max_steps)."""

@@ -177,6 +177,18 @@ class ParkingEnv(ParallelEnv):
         self._canvas: Any = None
         self._window: Any = None
 
+    # -- copies ---------------------------------------------------------------------------
+    def __getstate__(self) -> dict[str, Any]:
+        """The env's state for a copy (copy.deepcopy, pickle), without what a copy rebuilds or cannot share.
+
+        The simulator copies itself (:class:`~swarm_env.batched.BatchedParking` rebinds its
+        views); the cache of prepared motions is refilled on use, and the drawing surfaces
+        (a figure, a window) are made anew by the copy's first :meth:`render`.
+        """
+        state = self.__dict__.copy()
+        state["_motions"], state["_canvas"], state["_window"] = {}, None, None
+        return state
+
     # -- spaces ---------------------------------------------------------------------------
     def _build_spaces(self) -> None:
         """Observation and state spaces; their bounds depend on ``max_steps`` (see the docstring)."""

@@ -135,6 +135,15 @@ class Task:
         self._state = np.zeros((num_envs, n, len(STATE_FIELDS)), dtype=np.float32)
         self._state[..., 4:] = goals
 
+    def __reduce__(self) -> tuple[type[Task], tuple[Scenario, TaskSettings, int]]:
+        """A copy (copy.deepcopy, pickle) is a task built anew from the same arguments.
+
+        Its buffers hold only intermediate values, and many are views of others (the
+        clearances' operands, the gather and observation tables); copying them would give
+        each view an array of its own, so that writing one no longer feeds the others.
+        """
+        return type(self), (self.scenario, self.settings, self._shape[0])
+
     def _build_measurement(self, num_envs: int) -> None:
         """Position buffers, entity table and clearance constants of :meth:`measure`."""
         scenario, n, k = self.scenario, self._n, self.scenario.n_obstacles
