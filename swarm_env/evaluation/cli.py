@@ -159,8 +159,12 @@ def build_parser(controllers: list[str] | None = None) -> tuple[argparse.Argumen
     parser.add_argument(
         "--workers", type=int, help=f"episodes in parallel, local processes (default: all cores, {default_workers()})"
     )
-    parser.add_argument("--ray", action="store_true", help="run the episodes on Ray (extra 'cluster'; local Ray)")
-    parser.add_argument("--ray-address", help="with --ray: address of a running Ray cluster (default: start one)")
+    parser.add_argument(
+        "--ray", action="store_true", help="run the episodes on Ray (extra 'cluster'; a local instance of its own)"
+    )
+    parser.add_argument(
+        "--ray-address", help="run on the running Ray cluster at this address (host:port, as `ray start` prints)"
+    )
     parser.add_argument(
         "--results", type=Path, help="append one JSON line per finished episode to this .jsonl or .jsonl.gz file"
     )
@@ -252,6 +256,11 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"swarm-eval: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # every finished episode is already in --results: the sweep's state is that file alone
+        then = ", continue with --resume" if args.results is not None else ""
+        print(f"swarm-eval: interrupted{then}", file=sys.stderr)
+        return 130
 
 
 def seed_range(args: argparse.Namespace) -> list[int]:

@@ -18,17 +18,16 @@ from __future__ import annotations
 
 import gzip
 import json
-import multiprocessing
 import os
 import zlib
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from tqdm.auto import tqdm
 
+from swarm_env.evaluation.backends import process_pool, ray_tasks
 from swarm_env.evaluation.controller import Controller
 from swarm_env.evaluation.registry import make_controller, wrap
 from swarm_env.evaluation.runner import run_episode
@@ -238,41 +237,15 @@ class LineWriter:
         self.close()
 
 
-def _serial(tasks: list[EpisodeTask], workers: int) -> Iterator[dict[str, Any]]:
+def _serial(tasks: list[EpisodeTask]) -> Iterator[dict[str, Any]]:
     for task in tasks:
         yield run_task(task)
 
 
-def _process_pool(tasks: list[EpisodeTask], workers: int) -> Iterator[dict[str, Any]]:
-    # fork where the platform has it: workers inherit the imported packages instead of paying
-    # seconds of imports each (torch, cvxpy); elsewhere spawn. Outcomes do not depend on it.
-    methods = multiprocessing.get_all_start_methods()
-    context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        pending = {pool.submit(run_task, task) for task in tasks}
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                yield future.result()
-
-
-def _ray(tasks: list[EpisodeTask], workers: int, address: str | None) -> Iterator[dict[str, Any]]:
-    try:
-        import ray
-    except ModuleNotFoundError:
-        raise ValueError("ray: not installed; pip install -e '.[cluster]'") from None
-    if address:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False)
-    else:
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-    try:
-        remote = ray.remote(num_cpus=1)(run_task)
-        pending = [remote.remote(task) for task in tasks]
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            yield from ray.get(done)
-    finally:
-        ray.shutdown()
+def describe_task(task: EpisodeTask) -> str:
+    """The episode in words, for the messages about lost workers."""
+    wrapped = f" behind {task.wrapper}" if task.wrapper else ""
+    return f"episode {task.controller}{wrapped} on {task.scenario}, seed {task.seed}"
 
 
 def default_workers() -> int:
@@ -294,8 +267,9 @@ def run_sweep(
     Args:
         tasks: the episodes (see :func:`grid`).
         workers: processes (default: every core); 1 runs in this process.
-        backend: ``"process"`` (a local process pool) or ``"ray"`` (local Ray, or the cluster
-            at ``ray_address``).
+        backend: ``"process"`` (a local process pool) or ``"ray"`` (a local Ray instance of
+            the sweep's own, or the cluster at ``ray_address``); either runs again, and reports
+            on stderr, an episode whose worker was lost (:mod:`swarm_env.evaluation.backends`).
         results: a ``.jsonl`` or ``.jsonl.gz`` file; each finished episode is appended as it ends.
         resume: skip the tasks ``results`` already holds (and use its lines for them).
         ray_address: address of a running Ray cluster.
@@ -303,7 +277,8 @@ def run_sweep(
 
     Raises:
         ValueError: a results file that exists without ``resume`` and holds lines of these
-            tasks, a bad worker count or backend, or a worker that could not build its task.
+            tasks, a bad worker count or backend, a worker that could not build its task, a
+            Ray cluster that does not answer, or an episode that keeps killing its workers.
     """
     workers = default_workers() if workers is None else workers
     check_int("workers", workers, 1)
@@ -315,9 +290,11 @@ def run_sweep(
         raise ValueError(f"results: {results} already holds episodes of this sweep; pass --resume to continue it")
     todo = [task for task in tasks if task.key not in done]
     if backend == "ray":
-        stream = _ray(todo, workers, ray_address)
+        stream = ray_tasks(run_task, todo, workers, ray_address, describe_task)
+    elif workers == 1 or len(todo) <= 1:
+        stream = _serial(todo)
     else:
-        stream = (_serial if workers == 1 or len(todo) <= 1 else _process_pool)(todo, workers)
+        stream = process_pool(run_task, todo, workers, describe_task)
     _drain(stream, todo, done, results, show_progress)
     return [done[task.key] for task in tasks]
 
