@@ -95,7 +95,8 @@ def train(args: Args) -> list[dict[str, float]]:
     """Run ``args.iterations`` PPO iterations; one summary per iteration."""
     import ray
 
-    ray.init(num_cpus=1, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
+    # "local": an instance of our own, even where a cluster runs (joining one refuses num_cpus)
+    ray.init(address="local", num_cpus=1, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
     algo = build_config(args).build_algo()
     summaries = []
     try:

@@ -44,3 +44,23 @@ def test_one_iteration_runs(tmp_path):
     # 400 env steps of a 200-step episode: two whole episodes, so a finite mean return.
     assert len(lines) == 1 and lines[0].endswith("env steps 400"), done.stdout[-2000:]
     assert "episode return nan" not in lines[0]
+
+
+def test_it_starts_a_ray_instance_of_its_own_even_beside_a_cluster(monkeypatch):
+    # joining a running cluster (RAY_ADDRESS, or one `ray start` left on the machine) with num_cpus
+    # raises: the example must ask for a local instance of its own
+    ray = pytest.importorskip("ray")
+    calls = []
+
+    class Started(Exception):
+        pass
+
+    def init(**kwargs):
+        calls.append(kwargs)
+        raise Started
+
+    monkeypatch.setattr(ray, "init", init)
+    module = _load_example()
+    with pytest.raises(Started):
+        module.train(module.Args(iterations=1))
+    assert calls[0]["address"] == "local" and calls[0]["num_cpus"] == 1
