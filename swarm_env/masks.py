@@ -22,6 +22,7 @@ import numpy as np
 from swarm_env.dynamics import Stepper, motion_increments, rotation_factors
 from swarm_env.geometry import face_normals, polytope_margin
 from swarm_env.scenario import SAFE_MOTION, Scenario
+from swarm_env.validation import check_int
 
 DEFAULT_FACES = 8
 
@@ -33,17 +34,32 @@ class ActionMasker:
         scenario: the task; the disturbance bound is its ``displacement_bound`` per motion
             (the 3-sigma value for gaussian noise).
         faces: sides of the polytopes of eq. (10).
+        horizon: steps ``H`` the rule covers: the motion, then ``H - 1`` steps of spinning, the
+            error ball growing by ``D_M(spin)`` each (eq. 12). Since spinning does not move the
+            nominal position, that is the one-step rule with the bound
+            ``D_M(m) + (H - 1) D_M(spin)``; under multiplicative noise (``D_M(spin) = 0``) every
+            ``H`` gives the same masks.
+
+    Attributes:
+        bound: ``(M,)`` the one-step ``D_M`` of each motion.
+        reach: ``(M,)`` the error ball after the motion and ``H - 1`` spinning steps.
+        spin_always: whether spinning is never displaced (then it is always allowed).
+
+    Raises:
+        ValueError: ``horizon`` not an integer ``>= 1``.
     """
 
-    def __init__(self, scenario: Scenario, faces: int = DEFAULT_FACES) -> None:
+    def __init__(self, scenario: Scenario, faces: int = DEFAULT_FACES, horizon: int = 1) -> None:
         robot = scenario.robot
         self.scenario = scenario
+        self.horizon = check_int("horizon", horizon, 1)
         self.normals = face_normals(faces)
         increments = motion_increments(robot.v, robot.omega, scenario.dt)  # (M,) each
         self._factors = rotation_factors(increments).reshape(2, 2, 1, 1, -1)  # against (B, N, M)
         self._turns = increments.turn
         self._steppers: dict[tuple[int, ...], Stepper] = {}  # one per batch shape, its buffers reused
         self.bound = scenario.disturbance.displacement_bound(robot.v, scenario.dt)  # (M,)
+        self.reach = self.bound + (self.horizon - 1) * self.bound[SAFE_MOTION] if self.horizon > 1 else self.bound
         self.spin_always = self.bound[SAFE_MOTION] == 0.0 and robot.v[SAFE_MOTION] == 0.0
         self.centers = scenario.obstacle_centers  # (K, 2)
         self.obstacle_rho = scenario.obstacle_radii + robot.radius  # (K,)
@@ -52,22 +68,33 @@ class ActionMasker:
         self.others = ~np.eye(n, dtype=bool)[:, :, None, None]  # (N, N, 1, 1): j != i
 
     def __call__(self, poses: np.ndarray) -> np.ndarray:
-        """``(B, N, M)`` int8: 1 where the motion is allowed, for poses ``(B, N, 3)``."""
+        """``(B, N, M)`` int8: 1 where the motion is allowed, for poses ``(B, N, 3)``.
+
+        The motions :meth:`safe` proves safe; where a robot has none, spinning (the least
+        displacement), for which nothing is guaranteed.
+        """
+        ok = self.safe(poses)
+        ok[..., SAFE_MOTION] |= ~ok.any(axis=-1)
+        return ok.astype(np.int8)
+
+    def safe(self, poses: np.ndarray) -> np.ndarray:
+        """``(B, N, M)`` bool: the motions the worst-case rule proves safe at poses ``(B, N, 3)``.
+
+        Spinning is among them whenever it is never displaced (:attr:`spin_always`).
+        """
         nxt = self._next_positions(poses)  # (B, N, M, 2)
         ok = np.ones(nxt.shape[:-1], dtype=bool)
         if len(self.centers):
             margins = polytope_margin(nxt[..., None, :], self.centers, self.obstacle_rho, self.normals)  # (B,N,M,K)
-            ok &= (margins >= self.bound[:, None]).all(axis=-1)
+            ok &= (margins >= self.reach[:, None]).all(axis=-1)
         if nxt.shape[1] > 1:
             rel = nxt[:, :, None, :, None, :] - nxt[:, None, :, None, :, :]  # (B, N_i, N_j, M, M', 2)
             margins = (rel @ self.normals.T).max(axis=-1) - self.pair_rho  # (B, N_i, N_j, M, M')
-            needed = self.bound[:, None] + self.bound[None, :]  # (M, M')
+            needed = self.reach[:, None] + self.reach[None, :]  # (M, M')
             ok &= ((margins >= needed) | ~self.others).all(axis=(2, 4))
         if self.spin_always:
             ok[..., SAFE_MOTION] = True
-        else:
-            ok[..., SAFE_MOTION] |= ~ok.any(axis=-1)  # no safe motion: spin, the least displacement
-        return ok.astype(np.int8)
+        return ok
 
     def _next_positions(self, poses: np.ndarray) -> np.ndarray:
         """``(B, N, M, 2)``: the position after one step of each motion, eq. (8), from ``poses`` ``(B, N, 3)``."""
