@@ -50,8 +50,10 @@ class Motions(NamedTuple):
     turn: np.ndarray
 
 
-def _seed_list(seed: int | list[int] | tuple[int, ...] | np.ndarray | None, n_envs: int) -> list[int | None]:
-    """Per-episode seeds: ``s`` -> ``s, s + 1, ...``; a sequence as given; ``None`` -> fresh entropy."""
+def _seed_list(
+    seed: int | list[int | None] | tuple[int | None, ...] | np.ndarray | None, n_envs: int
+) -> list[int | None]:
+    """Per-episode seeds: ``s`` -> ``s, s + 1, ...``; a sequence as given; ``None`` continues a generator."""
     if seed is None:
         return [None] * n_envs
     if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
@@ -60,10 +62,10 @@ def _seed_list(seed: int | list[int] | tuple[int, ...] | np.ndarray | None, n_en
         return [int(seed) + b for b in range(n_envs)]
     seeds = list(seed)
     if len(seeds) != n_envs or not all(
-        isinstance(s, (int, np.integer)) and not isinstance(s, bool) and s >= 0 for s in seeds
+        s is None or (isinstance(s, (int, np.integer)) and not isinstance(s, bool) and s >= 0) for s in seeds
     ):
-        raise ValueError(f"seed: expected None, an integer or {n_envs} non-negative integers, got {seed!r}")
-    return [int(s) for s in seeds]
+        raise ValueError(f"seed: expected None, an integer or {n_envs} non-negative integers or None, got {seed!r}")
+    return [None if s is None else int(s) for s in seeds]
 
 
 class BatchedParking:
@@ -188,26 +190,44 @@ class BatchedParking:
         """Distances, clearances and flags of the current :attr:`poses`."""
         return self._measured
 
-    def reset(self, seed: int | list[int] | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """Start every episode at the scenario's starts.
+    def reset(
+        self, seed: int | list[int | None] | None = None, mask: np.ndarray | None = None
+    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Start every episode (or those in ``mask``) at the scenario's starts.
 
         Args:
             seed: ``None`` continues each episode's generator (fresh entropy on the first
                 call); an integer ``s`` seeds episode ``b`` with ``s + b``; a sequence gives
-                one seed per episode.
+                one seed per episode, ``None`` entries continuing theirs.
+            mask: ``(B,)`` bool, the episodes to restart (default all); the others keep their
+                state and generator, whatever their seed.
 
         Returns:
-            ``(obs, infos)``, ``obs`` ``(B, N, obs_dim)`` float32.
+            ``(obs, infos)`` of all ``B`` episodes, ``obs`` ``(B, N, obs_dim)`` float32.
+
+        Raises:
+            ValueError: a bad seed, or a mask that is not ``B`` booleans, naming it.
         """
+        if mask is None:
+            mask = np.ones(self.num_envs, dtype=bool)
+        else:
+            mask = self._episode_mask("mask", mask)
         for b, s in enumerate(_seed_list(seed, self.num_envs)):
-            if s is not None:
+            if s is not None and mask[b]:
                 self.generators[b] = np.random.default_rng(s)
-        self._restart(np.ones(self.num_envs, dtype=bool))
+        self._restart(mask)
         m = self._measured
         infos = {"pose": self.poses.copy(), "distance": m.distance, "parked": m.parked, "collided": m.collided}
         if self.task.masker is not None:
             infos["action_mask"] = self.task.masker(self.poses)
         return self.task.observe(self.poses, m), infos
+
+    def _episode_mask(self, name: str, mask: Any) -> np.ndarray:
+        """``mask`` as a ``(B,)`` bool array; raises ``ValueError`` naming ``name`` otherwise."""
+        array = np.asarray(mask)
+        if array.shape != (self.num_envs,) or array.dtype != np.bool_:
+            raise ValueError(f"{name}: expected {self.num_envs} booleans, got {mask!r}")
+        return array
 
     def _restart(self, mask: np.ndarray) -> None:
         """Put the episodes in ``mask`` back at the starts, with an empty noise block."""
@@ -264,6 +284,47 @@ class BatchedParking:
         if self._ended.any():
             raise ValueError(f"episodes {np.flatnonzero(self._ended).tolist()} have ended; call reset() before step()")
         return self.step_unchecked(actions)
+
+    def restart_and_step(
+        self, actions: Any, restart: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        """Restart the episodes in ``restart`` and step the others: Gymnasium's next-step auto-reset.
+
+        A restarted episode continues its generator, as :meth:`reset` without a seed, and its
+        entries describe the restart (first observation, zero reward, not ended); the others
+        are those of :meth:`step`, bit for bit. The restarted episodes are stepped with the
+        rest and put back (cheaper than stepping a sub-batch), their noise block marked full
+        so that the thrown-away step draws nothing from their generators.
+
+        Args:
+            actions: ``(B, N)`` integer motion indices (those of restarted episodes unused).
+            restart: ``(B,)`` bool.
+
+        Raises:
+            ValueError: invalid actions or mask, or (without auto-reset) an ended episode
+                outside ``restart``.
+        """
+        actions = self.check_actions(actions)
+        restart = self._episode_mask("restart", restart)
+        if (self._ended & ~restart).any():
+            raise ValueError(f"episodes {np.flatnonzero(self._ended & ~restart).tolist()} have ended; call reset()")
+        self._noise_next[restart] = 0
+        obs, rewards, terminated, truncated, infos = self.step_unchecked(actions)
+        self._restart(restart)
+        m = self._measured
+        first = self.task.observe(self.poses, m)
+        obs = np.where(restart[:, None, None], first, obs)
+        rewards[restart] = 0.0
+        terminated[restart] = truncated[restart] = False
+        infos["pose"][restart] = self.poses[restart]
+        for key in ("distance", "parked", "collided"):
+            infos[key] = np.where(restart[:, None], getattr(m, key), infos[key])
+        if "final_obs" in infos:
+            infos["final_obs"][restart] = 0.0
+            infos["_final_obs"] = infos["_final_obs"] & ~restart
+        if self.task.masker is not None:
+            infos["action_mask"] = self.task.masker(self.poses)
+        return obs, rewards, terminated, truncated, infos
 
     def step_unchecked(
         self, actions: np.ndarray

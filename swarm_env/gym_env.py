@@ -54,6 +54,18 @@ class ParkingGymEnv(gymnasium.Env):
     (the per-robot infos of the ParallelEnv stacked; ``"action_mask": (N, M)`` too with
     ``action_mask=True``), plus ``"rewards": (N,)`` after a step.
 
+    ## Action masks
+
+    With ``action_mask=True``, :meth:`action_masks` returns the masks of the current poses as
+    ``(N * M,)`` bool, robot by robot: what sb3-contrib's MaskablePPO asks the env for, so it
+    trains on ``gymnasium.make(ENV_ID, action_mask=True)`` with no wrapper.
+
+    ## Vector env
+
+    ``gymnasium.make_vec(ENV_ID, num_envs=B)`` (or ``vectorization_mode="vector_entry_point"``)
+    builds :class:`swarm_env.gym_vector.ParkingVectorEnv`: the batched simulator, bit for bit
+    ``B`` of these envs in a ``SyncVectorEnv`` with the same seeds.
+
     ## Seeding
 
     ``reset(seed=s)`` seeds the ParallelEnv's disturbance generator, which is also
@@ -83,11 +95,11 @@ class ParkingGymEnv(gymnasium.Env):
         # The generator is the ParallelEnv's: the one every disturbance draw comes from.
         self._np_random = self.parallel.np_random
         self._np_random_seed = -1  # Gymnasium's value for "not set through a seed"
+        self._masks: np.ndarray | None = None  # (N, M) int8 of the last reset or step
 
     def _build_observation_space(self) -> None:
-        single = self.parallel.observation_space(self.agents[0])
-        self.observation_space = spaces.Box(
-            np.tile(single.low, len(self.agents)), np.tile(single.high, len(self.agents)), dtype=np.float32
+        self.observation_space = team_observation_space(
+            self.parallel.observation_space(self.agents[0]), len(self.agents)
         )
 
     @property
@@ -112,7 +124,9 @@ class ParkingGymEnv(gymnasium.Env):
         self._np_random = self.parallel.np_random
         if seed is not None:
             self._np_random_seed = seed
-        return self._flat(obs), self._stack(infos)
+        info = self._stack(infos)
+        self._masks = info.get("action_mask")
+        return self._flat(obs), info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Apply ``action[i]`` to ``robot_i``.
@@ -136,6 +150,7 @@ class ParkingGymEnv(gymnasium.Env):
             dict(zip(self.agents, array.tolist(), strict=True))
         )
         info = self._stack(infos)
+        self._masks = info.get("action_mask")
         robot_rewards = np.array([rewards[a] for a in self.agents])
         info["rewards"] = robot_rewards
         first = self.agents[0]
@@ -146,6 +161,21 @@ class ParkingGymEnv(gymnasium.Env):
 
     def _stack(self, infos: dict[str, dict[str, Any]]) -> dict[str, Any]:
         return {key: np.array([infos[a][key] for a in self.agents]) for key in infos[self.agents[0]]}
+
+    def action_masks(self) -> np.ndarray:
+        """``(N * M,)`` bool: the motions each robot may take from the current poses (:mod:`swarm_env.masks`).
+
+        Robot ``i``'s ``M`` entries come at ``i * M``, the layout sb3-contrib's MaskablePPO
+        expects for a ``MultiDiscrete`` action space (it calls this method before every step).
+
+        Raises:
+            ValueError: the env was built without ``action_mask=True``, or not reset yet.
+        """
+        if not self.parallel.settings.action_mask:
+            raise ValueError("action_masks: build the env with action_mask=True")
+        if self._masks is None:
+            raise ValueError("action_masks: call reset() first")
+        return self._masks.reshape(-1).astype(bool)
 
     def state(self) -> np.ndarray:
         """The ParallelEnv's global state (flat float32, ``parallel.state_space``)."""
@@ -165,7 +195,16 @@ class ParkingGymEnv(gymnasium.Env):
         self.parallel.close()
 
 
+def team_observation_space(robot_space: spaces.Box, n_robots: int) -> spaces.Box:
+    """The team's flat observation space: ``n_robots`` copies of ``robot_space`` side by side."""
+    return spaces.Box(np.tile(robot_space.low, n_robots), np.tile(robot_space.high, n_robots), dtype=np.float32)
+
+
 def register() -> None:
-    """Register :data:`ENV_ID` with Gymnasium (once: a second call does nothing)."""
+    """Register :data:`ENV_ID`, its single and its vector entry point, with Gymnasium (a second call does nothing)."""
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="swarm_env.gym_env:ParkingGymEnv")
+        gymnasium.register(
+            id=ENV_ID,
+            entry_point="swarm_env.gym_env:ParkingGymEnv",
+            vector_entry_point="swarm_env.gym_vector:ParkingVectorEnv",
+        )

@@ -49,6 +49,10 @@ def assert_same(a: Any, b: Any, where: str = "") -> None:
         assert len(a) == len(b), where
         for i, (x, y) in enumerate(zip(a, b, strict=True)):
             assert_same(x, y, f"{where}[{i}]")
+    elif isinstance(a, np.ndarray) and a.dtype == object:  # Gymnasium's final_obs: arrays or None
+        assert a.shape == b.shape, where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same(x, y, f"{where}[{i}]")
     elif isinstance(a, np.ndarray):
         assert (a.dtype, a.shape) == (b.dtype, b.shape), f"{where}: {a.dtype}{a.shape} != {b.dtype}{b.shape}"
         assert a.tobytes() == b.tobytes(), f"{where}: values differ"
@@ -176,6 +180,28 @@ def test_gymnasium_env_copies_step_like_the_original(maker: str) -> None:
         assert np.abs(twin.unwrapped.poses[:, :2] - start[:, :2]).max() > 0.01, f"{label}: robots did not move"
 
 
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
+def test_gymnasium_vector_env_copies_step_like_the_original(mode: str) -> None:
+    from swarm_env.gym_vector import ParkingVectorEnv
+
+    def step(env, t: int, rng: np.random.Generator | None = None) -> tuple:
+        actions = rng.integers(0, 2, (4, 3)) if rng is not None else np.full((4, 3), t % 2)
+        return env.step(actions) + (env.action_masks(),)
+
+    def run(env, never_reset: bool) -> list:
+        rng = np.random.default_rng(8)
+        record = [env.reset(seed=2)] if never_reset else []
+        return record + [step(env, t, rng) for t in range(STEPS)]
+
+    for label, env, twin in copies_of(
+        lambda: ParkingVectorEnv(4, autoreset_mode=mode, **KWARGS), lambda e: e.reset(seed=5), step
+    ):
+        never_reset = label.endswith("never_reset")
+        assert_same(run(env, never_reset), run(twin, never_reset), label)
+        start = twin.scenario.starts
+        assert np.abs(twin.sim.poses[..., :2] - start[:, :2]).max() > 0.01, f"{label}: robots did not move"
+
+
 # -- the batched simulator -------------------------------------------------------------------
 @pytest.mark.parametrize("num_envs", [1, 3, 20])  # 20: past EPISODES_INNER, the other memory order
 def test_batched_simulator_copies_step_like_the_original(num_envs: int) -> None:
@@ -254,6 +280,7 @@ def test_ppo_through_supersuit_learns_on_moving_robots() -> None:
     from stable_baselines3.common.callbacks import BaseCallback
 
     torch.set_num_threads(1)
+    torch.manual_seed(0)  # the policy's sampling, seeded without PPO(seed=...)
 
     class Record(BaseCallback):
         def __init__(self) -> None:
@@ -278,4 +305,5 @@ def test_ppo_through_supersuit_learns_on_moving_robots() -> None:
     # Frozen robots would earn exactly -time_penalty (-0.01) at every step and never move.
     assert np.unique(rewards).size > 10 and rewards.min() < -0.5
     steps = np.linalg.norm(np.diff(positions, axis=0), axis=-1)  # includes resets to the starts
-    assert (steps > 1e-3).mean() > 0.5, "the robots behind SuperSuit did not move"
+    # About half the sampled motions are spins (no displacement); frozen robots never move.
+    assert (steps > 1e-3).mean() > 0.25, "the robots behind SuperSuit did not move"
