@@ -212,3 +212,77 @@ def test_one_clearance_table_is_bit_identical_to_the_geometry_functions(num_envs
     np.testing.assert_array_equal(m.obstacle_clearance, obstacle_clearances(poses[..., :2], centers, radii, r))
     np.testing.assert_array_equal(m.to_goal, scenario.goals - poses[..., :2])
     np.testing.assert_array_equal(m.collided, (m.clearance < 0).any(axis=-1))
+
+
+def test_partial_reset_restarts_only_the_masked_episodes() -> None:
+    kwargs = {"disturbance": "multiplicative", "distribution": "gaussian", "max_steps": 50}
+    sim = BatchedParking("thesis", 3, autoreset=False, **kwargs)
+    sim.reset(seed=[1, None, 3])  # None: episode 1 continues its (fresh) generator
+    ones = np.ones((3, 3), dtype=np.int64)
+    for _ in range(4):
+        sim.step(ones)
+    running = sim.poses[1].copy()
+    mask = np.array([True, False, True])
+    obs, infos = sim.reset(seed=10, mask=mask)  # episode 1's seed (11) is not used
+    np.testing.assert_array_equal(sim.episode_steps, [0, 4, 0])
+    np.testing.assert_array_equal(sim.poses[1], running)
+    np.testing.assert_array_equal(sim.poses[[0, 2]], np.broadcast_to(sim.scenario.starts, (2, 3, 3)))
+    # The restarted episodes are those of a fresh simulator seeded 10 and 12.
+    fresh = BatchedParking("thesis", 2, autoreset=False, **kwargs)
+    fresh_obs, _ = fresh.reset(seed=[10, 12])
+    np.testing.assert_array_equal(obs[[0, 2]], fresh_obs)
+    for _ in range(3):
+        stepped = sim.step(ones)[0]
+        np.testing.assert_array_equal(stepped[[0, 2]], fresh.step(ones[:2])[0])
+    with pytest.raises(ValueError, match="mask: expected 3 booleans"):
+        sim.reset(mask=np.array([1, 0, 1]))
+    with pytest.raises(ValueError, match="seed"):
+        sim.reset(seed=[1, -2, None])
+
+
+@pytest.mark.parametrize("autoreset", [False, True])
+def test_restart_and_step_restarts_some_and_steps_the_others_bit_for_bit(autoreset: bool) -> None:
+    kwargs = {"disturbance": "additive", "distribution": "gaussian", "max_steps": NOISE_BLOCK, "action_mask": True}
+    sim = BatchedParking("thesis", 2, autoreset=autoreset, **kwargs)
+    envs = [parking_v0.parallel_env("thesis", **kwargs) for _ in range(2)]
+    sim.reset(seed=4)
+    for b, env in enumerate(envs):
+        env.reset(seed=4 + b)
+    rng = np.random.default_rng(3)
+
+    def env_step(env, actions):
+        return env.step(dict(zip(env.possible_agents, actions.tolist(), strict=True)))
+
+    for _ in range(NOISE_BLOCK - 1):  # episode 0 runs out of its noise block at the next step
+        actions = rng.integers(0, 2, (2, 3))
+        sim.step(actions)
+        for env, a in zip(envs, actions, strict=True):
+            env_step(env, a)
+    sim.episode_steps[1] -= 10  # episode 1 truncates later
+    envs[1].max_steps = NOISE_BLOCK + 10
+    actions = rng.integers(0, 2, (2, 3))
+    _, _, _, truncated, _ = sim.step(actions)
+    assert truncated[0] and not truncated[1]
+    for env, a in zip(envs, actions, strict=True):
+        env_step(env, a)
+    restart = np.array([True, False])
+    actions = rng.integers(0, 2, (2, 3))
+    obs, rewards, terminated, truncated, infos = sim.restart_and_step(actions, restart)
+    env_obs, env_infos = envs[0].reset()  # no seed: the generator continues
+    agents = envs[0].possible_agents
+    np.testing.assert_array_equal(obs[0], np.stack([env_obs[a] for a in agents]))
+    assert rewards[0].tolist() == [0.0] * 3 and not terminated[0] and not truncated[0]
+    np.testing.assert_array_equal(infos["pose"][0], sim.scenario.starts)
+    np.testing.assert_array_equal(infos["action_mask"][0], np.stack([env_infos[a]["action_mask"] for a in agents]))
+    step = env_step(envs[1], actions[1])
+    np.testing.assert_array_equal(obs[1], np.stack([step[0][a] for a in agents]))
+    np.testing.assert_array_equal(rewards[1], [step[1][a] for a in agents])
+    assert sim.episode_steps.tolist() == [0, NOISE_BLOCK - 10 + 1]
+    # The restarted episode's next steps are those of the reset env (its generator was not drawn from).
+    for _ in range(5):
+        actions = rng.integers(0, 2, (2, 3))
+        obs = sim.step(actions)[0]
+        for b, env in enumerate(envs):
+            np.testing.assert_array_equal(obs[b], np.stack([o for o in env_step(env, actions[b])[0].values()]))
+    with pytest.raises(ValueError, match="restart: expected 2 booleans"):
+        sim.restart_and_step(actions, [True])
