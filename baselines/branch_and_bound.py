@@ -9,6 +9,10 @@ ordered most coupled first, then widest cost spread first: a robot whose sequenc
 about the same (one nearly parked) prunes nothing as an early level. The last two levels are
 searched a block of candidates at a time, each block one vectorised pair check over the other
 robot's candidates cheap enough to beat the incumbent; pair-table rows are computed once per step.
+
+A node is one candidate of one robot expanded (in the last two levels, each candidate of the
+block), in an order fixed by the costs alone, so ``node_limit`` nodes end the search at the same
+incumbent on any machine.
 """
 
 from __future__ import annotations
@@ -27,8 +31,8 @@ _ROW_BATCH = 64
 _BLOCK = 16
 
 
-class _TimeLimit(Exception):
-    """Raised inside the branch-and-bound when the step's budget is spent."""
+class _BudgetSpent(Exception):
+    """Raised inside the branch-and-bound when a budget is spent; ``args[0]`` names it."""
 
 
 class GroupSearch:
@@ -92,6 +96,7 @@ class GroupSearch:
         self.best: dict[int, int] = {}
         self.nodes = 0
         self._deadline = math.inf
+        self._node_limit = math.inf
 
     def row(self, r: int, pos: int, q: int) -> np.ndarray:
         """Which candidates of ``q`` are pair-feasible with candidate ``pos`` of ``r``."""
@@ -148,28 +153,37 @@ class GroupSearch:
             ok[a_idx, s_idx, k_idx] = margins >= need[a_idx, s_idx, k_idx]
         return ok.all(axis=-1)
 
-    def run(self, deadline: float) -> tuple[np.ndarray | None, bool]:
-        """Search until done or ``deadline`` (``time.perf_counter`` seconds).
+    def run(self, deadline: float, node_limit: float) -> tuple[np.ndarray | None, str | None]:
+        """Search until done, ``node_limit`` nodes expanded, or ``deadline`` (``time.perf_counter`` seconds).
 
         Returns:
-            ``(sequence index per member of the group or None, whether the budget ran out)``.
+            ``(sequence index per member of the group or None, the limit that ended the search:
+            None, "node_limit" or "time_limit")``.
         """
-        self._deadline = deadline
+        self._deadline, self._node_limit = deadline, node_limit
         cand = self.cand
-        # The all-spin plan (sequence 0) is the first incumbent, so a time limit still has a plan.
+        # The all-spin plan (sequence 0) is the first incumbent, so a spent budget still has a plan.
         spin = {r: int(np.flatnonzero(cand[r] == 0)[0]) for r in self.group if cand[r].size and np.any(cand[r] == 0)}
         if len(spin) == len(self.group) and all(self.row(a, spin[a], b)[spin[b]] for a, b in self.edges):
             self.best_cost = float(sum(self.sorted_cost[r][spin[r]] for r in self.group))
             self.best = dict(spin)
-        timed_out = False
+        limit = None
         domains = {r: np.ones(len(cand[r]), dtype=bool) for r in self.group}
         try:
             self._search(0, domains, {r: 0 for r in self.group}, 0.0, {})
-        except _TimeLimit:
-            timed_out = True
+        except _BudgetSpent as spent:
+            limit = spent.args[0]
         if not self.best:
-            return None, timed_out
-        return np.array([cand[r][self.best[r]] for r in self.group], dtype=np.int64), timed_out
+            return None, limit
+        return np.array([cand[r][self.best[r]] for r in self.group], dtype=np.int64), limit
+
+    def _spend(self, count: int) -> None:
+        """Count ``count`` nodes about to be expanded, or end the search when a budget forbids it."""
+        if self.nodes + count > self._node_limit:
+            raise _BudgetSpent("node_limit")
+        self.nodes += count
+        if time.perf_counter() > self._deadline:
+            raise _BudgetSpent("time_limit")
 
     def _search(
         self, level: int, domains: dict[int, np.ndarray], first: dict[int, int], partial: float, chosen: dict[int, int]
@@ -186,9 +200,7 @@ class GroupSearch:
             here = partial + float(c_r[pos])
             if here + rest_bound >= self.best_cost:
                 return  # candidates come in increasing cost: the rest of the level is no better
-            self.nodes += 1
-            if time.perf_counter() > self._deadline:
-                raise _TimeLimit
+            self._spend(1)
             checked = self._forward_check(level, r, pos, domains, first)
             if checked is None:
                 continue  # a neighbour lost every candidate
@@ -225,9 +237,7 @@ class GroupSearch:
             if not bounded[0]:
                 return  # the later blocks cost more still
             block, h = block[bounded], h[bounded]
-            self.nodes += len(block)
-            if time.perf_counter() > self._deadline:
-                raise _TimeLimit
+            self._spend(len(block))
             # Candidates t of q with h[0] + c_q(t) >= incumbent cannot improve it for any s here.
             slack = PRUNE_TOL * (1.0 + abs(self.best_cost))
             width = int(np.searchsorted(c_q, self.best_cost - h[0] + slack, side="right"))

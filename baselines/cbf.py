@@ -147,6 +147,7 @@ class CBFController(Controller):
             costs,
             feasible,
             deadline,
+            node_limit=self.settings.node_limit,
             group_solver=self.group_solver,
             pairs=self.coupled_pairs(h),
             pair_offsets=offsets,

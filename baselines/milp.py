@@ -93,7 +93,7 @@ class MILPGroupSearch:
         pair_offsets: ``(N, N)`` state-dependent right-hand sides of the pair constraints, or ``None``.
 
     Attributes:
-        nodes: HiGHS' branch-and-bound node count (0 when presolve solves it).
+        nodes: HiGHS' branch-and-bound node count (``mip_node_count``), what ``node_limit`` counts.
         model: the last :class:`cvxpy.Problem` built.
     """
 
@@ -179,11 +179,15 @@ class MILPGroupSearch:
                 rows.append(lhs >= need - cp.multiply(big, 1 - z) - big * (2 - ya - yb))
         return rows
 
-    def run(self, deadline: float) -> tuple[np.ndarray | None, bool]:
-        """Solve within ``deadline`` (``time.perf_counter`` seconds).
+    def run(self, deadline: float, node_limit: float) -> tuple[np.ndarray | None, str | None]:
+        """Solve within ``node_limit`` HiGHS nodes and ``deadline`` (``time.perf_counter`` seconds).
+
+        HiGHS' branch-and-bound is deterministic, so its node limit, like the engine's, gives the
+        same plan on any machine; the deadline is its wall-clock guard.
 
         Returns:
-            ``(sequence index per member of the group or None, whether the budget ran out)``.
+            ``(sequence index per member of the group or None, the limit that ended the search:
+            None, "node_limit" or "time_limit")``.
 
         Raises:
             RuntimeError: HiGHS returned a selection that fails the engine's own pair check
@@ -195,15 +199,19 @@ class MILPGroupSearch:
         options = dict(HIGHS_OPTIONS)
         if math.isfinite(deadline):
             options["time_limit"] = max(deadline - time.perf_counter(), 1e-3)
+        if math.isfinite(node_limit):
+            options["mip_max_nodes"] = max(int(node_limit), 0)
         model.solve(solver=cp.HIGHS, verbose=False, **options)
-        stats = model.solver_stats
-        self.nodes = int(getattr(stats, "num_iters", 0) or 0) if stats is not None else 0
-        timed_out = model.status not in (cp.OPTIMAL,)
+        info = model.solver_stats.extra_stats if model.solver_stats is not None else None
+        self.nodes = int(getattr(info, "mip_node_count", 0) or 0)
+        limit = None
+        if model.status not in (cp.OPTIMAL, cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+            limit = "node_limit" if self.nodes >= node_limit else "time_limit"
         if model.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE) or x[self.group[0]].value is None:
-            return None, timed_out and model.status not in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE)
+            return None, limit
         picked = np.array([self.cand[r][int(np.argmax(x[r].value))] for r in self.group], dtype=np.int64)
         self._verify(dict(zip(self.group, picked.tolist(), strict=True)))
-        return picked, timed_out
+        return picked, limit
 
     def offset(self, a: int, b: int) -> float:
         """The state-dependent right-hand side of the pair constraint of robots ``a, b`` (m)."""
@@ -246,7 +254,7 @@ def solve_joint(problem: SwitchingProblem, poses: np.ndarray) -> float:
             continue
         members = set(group)
         edges = [(i, j) for i, j in pairs.tolist() if i in members]
-        picked, _ = MILPGroupSearch(problem, group, edges, positions, costs, feasible).run(math.inf)
+        picked, _ = MILPGroupSearch(problem, group, edges, positions, costs, feasible).run(math.inf, math.inf)
         if picked is None:
             return math.inf
         choice[group] = picked

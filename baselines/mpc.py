@@ -92,7 +92,8 @@ class SwitchingMPC(Controller):
 
         Returns:
             :class:`Plan` with ``motions`` ``(N, N_p)``, ``cost`` (the objective), ``status``
-            (``"optimal"``, ``"time_limit"`` or ``"infeasible"``) and ``predicted``
+            (``"optimal"``, ``"node_limit"`` or ``"time_limit"``; or a failure, see
+            :class:`~baselines.search.Solution`) and ``predicted``
             ``(N, N_p + 1, 3)``; ``info`` holds the sizes of the groups solved jointly, the
             branch-and-bound node count, the rounds of constraint generation and
             ``sequence_index``, the row of ``problem.sequences`` chosen for each robot.
@@ -103,7 +104,15 @@ class SwitchingMPC(Controller):
         positions = problem.predict(poses)  # (N, S, N_p, 2)
         costs = problem.sequence_costs(positions)  # (N, S)
         feasible = problem.obstacle_feasible(poses, positions)  # (N, S)
-        solution = solve(problem, positions, costs, feasible, deadline, group_solver=self.group_solver)
+        solution = solve(
+            problem,
+            positions,
+            costs,
+            feasible,
+            deadline,
+            node_limit=self.settings.node_limit,
+            group_solver=self.group_solver,
+        )
         choice = solution.choice
         if choice is None:
             return Plan.fallback(len(poses), self.settings.horizon, status=solution.status, **solution.info)

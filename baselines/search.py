@@ -16,10 +16,16 @@ certificates), for whatever cost table and feasibility it hands in:
    program as a MILP, :class:`baselines.milp.MILPGroupSearch` (``solver = "milp"``, cvxpy +
    HiGHS, two to three orders of magnitude slower per step), or any class with their
    constructor and :meth:`GroupSolver.run`.
+
+**The budget.** A step may spend ``node_limit`` nodes over all its groups and rounds: a count,
+so the plan does not depend on how loaded the machine is. The wall-clock ``deadline`` is a
+guard only (:attr:`baselines.settings.SwitchingSettings.time_limit`). Either one, when hit,
+ends the search with the best plan found so far, and the status names it.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -40,10 +46,15 @@ class GroupSolver(Protocol):
     """
 
     nodes: int
-    """Search nodes spent (reported in the plan's ``info``)."""
+    """Search nodes spent (reported in the plan's ``info``, counted against the node budget)."""
 
-    def run(self, deadline: float) -> tuple[np.ndarray | None, bool]:
-        """``(row of problem.sequences per member of the group, or None; whether the budget ran out)``."""
+    def run(self, deadline: float, node_limit: float) -> tuple[np.ndarray | None, str | None]:
+        """Search within ``node_limit`` nodes and until ``deadline`` (``time.perf_counter`` seconds).
+
+        Returns:
+            ``(row of problem.sequences per member of the group or None, the limit that ended the
+            search: None, "node_limit" or "time_limit")``.
+        """
         ...
 
 
@@ -57,8 +68,9 @@ class Solution:
 
     Attributes:
         choice: ``(N,)`` row of ``problem.sequences`` per robot; ``None`` when there is no plan.
-        status: ``"optimal"``, ``"time_limit"`` (best found within the budget), ``"infeasible"``
-            or ``"timeout"`` (the budget ran out before any joint feasible plan).
+        status: ``"optimal"``; ``"node_limit"`` or ``"time_limit"`` (that budget ran out: the best
+            plan found); ``"infeasible"``; ``"out_of_nodes"`` or ``"timeout"`` (that budget ran out
+            before any joint feasible plan).
         info: ``groups`` (sizes of the groups solved jointly), ``nodes`` and ``rounds`` (of
             constraint generation); without a plan, the ``reason``.
     """
@@ -68,11 +80,19 @@ class Solution:
     info: dict[str, Any] = field(default_factory=dict)
 
 
+#: Status and reason of a group without a plan, by the limit that ended its search.
+_UNSOLVED = {
+    None: ("infeasible", "no joint feasible plan"),
+    "node_limit": ("out_of_nodes", "node limit before any feasible plan"),
+    "time_limit": ("timeout", "time limit before any feasible plan"),
+}
+
+
 def components(n: int, edges: np.ndarray) -> list[list[int]]:
     """Connected components of the coupling graph on ``n`` robots, ``edges`` ``(E, 2)``.
 
     Groups come in the order of their smallest member, members in increasing order, so the
-    groups are solved (and the time budget spent) in a fixed order.
+    groups are solved (and the node budget spent) in a fixed order.
     """
     graph = csr_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
     _, labels = connected_components(graph, directed=False)
@@ -87,6 +107,7 @@ def solve(
     feasible: np.ndarray,
     deadline: float,
     *,
+    node_limit: float = math.inf,
     group_solver: GroupSolverFactory = GroupSearch,
     pairs: Sequence[tuple[int, int]] | None = None,
     pair_offsets: np.ndarray | None = None,
@@ -97,7 +118,8 @@ def solve(
     Args:
         problem: the program (sequence table, uncertainty, pair geometry and margins).
         positions, costs, feasible: the step's ``(N, S, N_p, 2)``, ``(N, S)``, ``(N, S)`` tables.
-        deadline: ``time.perf_counter`` seconds.
+        deadline: ``time.perf_counter`` seconds: the wall-clock guard.
+        node_limit: search nodes the step may spend over all its groups (``inf``: no limit).
         group_solver: the solver of one coupled group.
         pairs: the robot pairs ``(i, j)`` whose pair constraints may bind; ``None``:
             :meth:`SwitchingProblem.coupled_pairs`.
@@ -137,13 +159,12 @@ def solve(
             members = set(group)
             group_edges = [(i, j) for i, j in edges[active].tolist() if i in members]
             search = group_solver(problem, group, group_edges, positions, costs, feasible, pair_offsets)
-            picked, timed_out = search.run(deadline)
+            picked, limit = search.run(deadline, node_limit - nodes)
             nodes += search.nodes
             sizes.append(len(group))
             if picked is None:
-                reason = "time limit before any feasible plan" if timed_out else "no joint feasible plan"
-                status = "timeout" if timed_out else "infeasible"
-                return Solution(None, status, {"reason": f"robots {sorted(group)}: {reason}"})
-            if timed_out:
-                status = "time_limit"
+                status, reason = _UNSOLVED[limit]
+                return Solution(None, status, {"reason": f"robots {sorted(group)}: {reason}", "nodes": nodes})
+            if limit is not None and status == "optimal":
+                status = limit  # the first limit hit names the step: what ended its search first
             choice[group] = picked

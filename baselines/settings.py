@@ -15,6 +15,12 @@ from swarm_env.validation import check_bool, check_choice, check_int, check_numb
 
 #: Stage costs the robust MPC can run with (:class:`RobustSettings`).
 ROBUST_COSTS = ("worst_case", "nominal")
+#: Default :attr:`SwitchingSettings.node_limit`. Measured with no budget binding: the most nodes
+#: any step took over the thesis experiments (the 701 episodes of nominal, robust, stochastic and
+#: cbf in results/thesis, 485,261 steps) is 256, and over the scaling study's N = 12 layouts (20,
+#: 600-step cap) 343; a step of the crowd scenario 4,073. 20,000 nodes take 0.6 to 2.5 s on a
+#: core shared by three processes, well inside the ``time_limit`` guard, which so binds after it.
+NODE_LIMIT = 20_000
 #: Solvers of the coupled groups (:attr:`SwitchingSettings.solver`).
 SOLVERS = ("enumeration", "milp")
 
@@ -37,8 +43,13 @@ class SwitchingSettings:
     """Weight of the terminal cost (compare: the stage costs sum ``N_p`` squared distances)."""
     guide_inflation: float | None = None
     """Obstacle inflation of the geodesic guide (m); ``None``: ``R_rob`` plus the polytope corners."""
-    time_limit: float = 0.05
-    """Budget of the branch-and-bound per step (s); when hit, the best plan found is returned."""
+    node_limit: int = NODE_LIMIT
+    """Budget of the search per step: nodes of the branch-and-bound (HiGHS' nodes with ``solver = "milp"``); when
+    hit, the best plan found is returned with status "node_limit". A count, so an episode does not depend on the
+    machine's load."""
+    time_limit: float = 10.0
+    """Wall-clock guard of the search per step (s), far above any step's need; when hit, the best plan found is
+    returned with status "time_limit" (and the episode then depends on the machine's speed)."""
     solver: str = "enumeration"
     """Coupled-group solver: "enumeration" (exact branch-and-bound) or "milp" (the same program in cvxpy + HiGHS,
     where a user adds constraints: baselines.milp)."""
@@ -54,6 +65,7 @@ class SwitchingSettings:
         check_number("terminal_weight", self.terminal_weight)
         if self.guide_inflation is not None:
             check_number("guide_inflation", self.guide_inflation)
+        check_int("node_limit", self.node_limit, 1)
         check_number("time_limit", self.time_limit, positive=True)
         check_choice("solver", self.solver, SOLVERS)
 

@@ -1,16 +1,22 @@
-"""Determinism across processes: the same seed gives the same bits in a fresh interpreter.
+"""Determinism across processes and machine load: the same seed gives the same bits.
 
 Each run is a separate ``python`` process with a different ``PYTHONHASHSEED`` (so set and dict
 orders, module import order and any accidental use of unseeded global state differ); the
 closed-loop trajectories of a disturbed MPC episode and of random-action env episodes must hash
-the same. This is what lets a sweep run episodes in any process, on any worker.
+the same. This is what lets a sweep run episodes in any process, on any worker. And an episode
+run while other processes keep every core busy gives the episode line of an idle run: the
+switching engine's budget is a node count, not wall time.
 """
 
+import multiprocessing
 import os
 import subprocess
 import sys
+from contextlib import contextmanager
 
 import pytest
+
+from swarm_env.evaluation.sweep import EpisodeTask, default_workers, run_task
 
 CODE = """
 import hashlib, sys
@@ -23,7 +29,7 @@ scenario = load_scenario("thesis").with_overrides(
 )
 digest = hashlib.sha256()
 for seed in (0, 7):
-    episode = run_episode(make_controller("stochastic", scenario, time_limit=30.0), scenario, seed=seed)
+    episode = run_episode(make_controller("stochastic", scenario), scenario, seed=seed)
     digest.update(episode.trajectory.tobytes())
 env = parallel_env("crowd", disturbance="additive", distribution="gaussian", magnitude=0.05, max_steps=50)
 rng = np.random.default_rng(3)
@@ -48,3 +54,40 @@ def _run(hash_seed: str) -> str:
 def test_episodes_hash_the_same_in_fresh_processes():
     first, second = _run("0"), _run("12345")
     assert len(first) == 64 and first == second
+
+
+def _burn(stop) -> None:
+    while not stop.is_set():
+        pass
+
+
+@contextmanager
+def busy_cores(count: int):
+    """``count`` processes spinning on the CPU until the block ends."""
+    context = multiprocessing.get_context("fork")
+    stop = context.Event()
+    burners = [context.Process(target=_burn, args=(stop,)) for _ in range(count)]
+    for burner in burners:
+        burner.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        for burner in burners:
+            burner.join(timeout=10)
+            if burner.is_alive():
+                burner.kill()
+                burner.join()
+
+
+@pytest.mark.slow
+def test_an_episode_under_load_gives_the_line_of_an_idle_run():
+    # crowd, nominal: steps 188 to 191 search 880 to 4,073 nodes, hundreds of ms on a loaded
+    # core, so that a wall-clock budget would end their searches early under load
+    task = EpisodeTask("nominal", "crowd", "crowd", 0, {}, {}, 195)
+    timing = {"solve_time_ms", "step_solve_ms"}
+    idle = run_task(task)
+    with busy_cores(2 * default_workers()):
+        loaded = run_task(task)
+    assert {k: v for k, v in loaded.items() if k not in timing} == {k: v for k, v in idle.items() if k not in timing}
+    assert idle["statuses"] == {"optimal": 195}

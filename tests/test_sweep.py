@@ -22,9 +22,8 @@ TIMING_KEYS = {"solve_time_ms", "step_solve_ms"}
 
 def _tasks(n_seeds=4, max_steps=25):
     scenarios = [("thesis", ["thesis"]), ("random:N=3,obstacles=1,seed=5..6", ["random:N=3,obstacles=1,seed=5"])]
-    # the engine exact at every step (no 50 ms wall-clock budget), so machine load cannot change an outcome
-    exact = {"nominal": {"time_limit": 30.0}, "greedy": {}}
-    return grid(["greedy", "nominal"], scenarios, range(n_seeds), exact.__getitem__, DISTURBED, max_steps)
+    # default settings: the engine's budget is a node count, so machine load cannot change an outcome
+    return grid(["greedy", "nominal"], scenarios, range(n_seeds), lambda _: {}, DISTURBED, max_steps)
 
 
 def _outcomes(lines):

@@ -177,9 +177,8 @@ CASES = list(range(60))
 @pytest.mark.parametrize("seed", CASES)
 def test_plan_is_the_brute_force_optimum(seed):
     n, horizon, faces, blocking, starts, goals, obstacles, magnitude = random_case(seed)
-    # exactness is a property of the search, not of the 50 ms wall-clock budget: a loaded
-    # machine must not turn it into a time_limit plan
-    settings = {"horizon": horizon, "faces": faces, "blocking": blocking, "time_limit": 30.0}
+    # the default budget (a node count, wall time a guard) never binds here: the plan is exact on any machine
+    settings = {"horizon": horizon, "faces": faces, "blocking": blocking}
     bounded = {"kind": "multiplicative", "distribution": "bounded", "magnitude": magnitude}
     gaussian = {"kind": "multiplicative", "distribution": "gaussian", "magnitude": magnitude}
     sc_nom = _scenario(starts, goals, obstacles)
@@ -298,6 +297,7 @@ def test_coupled_groups_of_four_match_brute_force():
         (NominalMPC, {"terminal_cost": 1}, "terminal_cost"),
         (NominalMPC, {"terminal_weight": -1.0}, "terminal_weight"),
         (NominalMPC, {"time_limit": 0.0}, "time_limit"),
+        (NominalMPC, {"node_limit": 0}, "node_limit"),
         (NominalMPC, {"horizon": 40}, "horizon"),
         (NominalMPC, {"epsilon": 0.1}, "epsilon"),
         (RobustMPC, {"disturbance_bound": -0.1}, "disturbance_bound"),
@@ -338,7 +338,7 @@ def test_sequence_table_starts_with_all_spin_and_blocking_holds_motions():
 
 
 def test_the_public_problem_and_search_are_the_controller_and_check_their_table():
-    ctrl = NominalMPC("thesis", time_limit=10.0)
+    ctrl = NominalMPC("thesis")
     problem, poses = ctrl.problem, THESIS.starts
     positions = problem.predict(poses)
     costs, feasible = problem.sequence_costs(positions), problem.obstacle_feasible(poses, positions)
@@ -494,8 +494,7 @@ def test_robust_ablation_halves_are_the_brute_force_optimum_of_their_own_design(
     bound = magnitude * np.abs(THESIS.robot.v) * THESIS.dt
     for kind, extra in (("robust_tightening_only", {"cost": "nominal"}), ("robust_cost_only", {"tightening": False})):
         expected, _ = brute_force(sc, starts, kind, horizon, faces, blocking, bound=bound)
-        # a generous search budget: the check is of the optimum, not of the 50 ms real-time budget
-        plan = RobustMPC(sc, **settings, **extra, time_limit=30.0).plan(starts)
+        plan = RobustMPC(sc, **settings, **extra).plan(starts)  # the default budget never binds here
         if math.isinf(expected):
             assert plan.status == "infeasible", kind
             continue
