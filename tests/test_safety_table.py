@@ -53,11 +53,15 @@ def _clearances(scenario, positions):
 
 
 def _errors(scenario, positions, bound, rng, noise):
-    """``(N, 2)`` errors of length ``<= bound`` ``(N,)``: uniform in the disc, or towards the nearest thing."""
+    """``(N, 2)`` errors of length ``<= bound`` ``(N,)``: uniform or Gaussian in the disc, or towards the nearest."""
     n = len(positions)
     if noise == "uniform":
         angle, radius = rng.uniform(0, 2 * np.pi, n), bound * np.sqrt(rng.uniform(size=n))
         return radius[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+    if noise == "gaussian":  # std bound / 3 per axis, cut at 3 sigma: the event the Gaussian cell is about
+        error = rng.normal(size=(n, 2)) * (bound / 3)[:, None]
+        length = np.linalg.norm(error, axis=-1)
+        return error * np.minimum(1.0, bound / np.maximum(length, 1e-300))[:, None]
     obstacle, pair = _clearances(scenario, positions)
     things = np.concatenate([scenario.obstacle_centers, positions])  # (K + N, 2)
     nearest = things[np.concatenate([obstacle, pair], axis=1).argmin(axis=1)]
@@ -203,7 +207,7 @@ def _crowded(seed, n_robots, kind):
     kind=st.sampled_from(sorted(KINDS)),
     horizon=st.integers(1, 3),
     proposer=st.sampled_from(sorted(PROPOSERS)),
-    noise=st.sampled_from(["adversarial", "uniform"]),
+    noise=st.sampled_from(["adversarial", "gaussian", "uniform"]),
 )
 def test_the_shield_s_claims_hold_from_fuzzed_crowded_states(seed, n_robots, kind, horizon, proposer, noise):
     scenario, poses = _crowded(seed, n_robots, kind)
@@ -219,7 +223,7 @@ def test_the_shield_s_claims_hold_from_fuzzed_crowded_states(seed, n_robots, kin
     kind=st.sampled_from(sorted(KINDS)),
     horizon=st.integers(1, 3),
     chooser=st.sampled_from(["seeker", "uniform"]),
-    noise=st.sampled_from(["adversarial", "uniform"]),
+    noise=st.sampled_from(["adversarial", "gaussian", "uniform"]),
 )
 def test_the_masks_claims_hold_from_fuzzed_crowded_states(seed, n_robots, kind, horizon, chooser, noise):
     scenario, poses = _crowded(seed, n_robots, kind)
