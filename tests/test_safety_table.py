@@ -25,7 +25,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from baselines.cbf import CBFController
+from baselines.distributed import DistributedMPC
 from baselines.greedy import GreedyController
+from baselines.mpc import NominalMPC, RobustMPC, StochasticMPC
 from baselines.random_policy import RandomController
 from baselines.shield import ShieldedController
 from swarm_env import builtin_scenarios, load_scenario, parallel_env, random_scenario
@@ -310,3 +313,67 @@ def test_the_env_s_one_step_masks_are_not_enough_under_additive_noise():
         _, _, _, _, infos = env.step({a: m if infos[a]["action_mask"][m] else 0 for a, m in wanted.items()})
         t, collided = t + 1, _collided(env)
     assert collided and t == 95
+
+
+def controller_rollout(scenario, controller, steps, noise, seed, poses):
+    """``controller`` alone in closed loop (its fallback spins) under bounded errors; the steps with a collision."""
+    controller.reset()
+    controller.seed(seed)
+    rng = np.random.default_rng(seed)
+    collisions = 0
+    for _ in range(steps):
+        actions = controller.act(poses)
+        poses = _advance(scenario, poses, np.array([actions[a] for a in controller.agents]), rng, noise)
+        obstacle, pair = _clearances(scenario, poses[:, :2])
+        collisions += bool(obstacle.min(initial=np.inf) < 0 or pair.min() < 0)
+    return collisions
+
+
+#: The controllers whose own constraints claim no collision under bounded multiplicative noise (and none).
+SAFE_UNDER_MULTIPLICATIVE = {
+    "robust": lambda sc: RobustMPC(sc, horizon=4, time_limit=30.0),
+    "cbf": lambda sc: CBFController(sc),
+    "distributed-robust": lambda sc: DistributedMPC(sc, strategy="robust", horizon=4),
+    # Cantelli at epsilon = 0.1: f = 3, so the first step's margin f sqrt(Sigma_D) = 1.5 D_M (a disc has variance
+    # D_M^2 / 4) and a pair's 1.5 sqrt(D_i^2 + D_j^2) are at least the robust D_M and D_i + D_j (f >= 2 sqrt 2).
+    "stochastic": lambda sc: StochasticMPC(sc, horizon=4, epsilon=0.1, time_limit=30.0),
+}
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    kind=st.sampled_from(["multiplicative", "none"]),
+    name=st.sampled_from(sorted(SAFE_UNDER_MULTIPLICATIVE)),
+    noise=st.sampled_from(["adversarial", "uniform"]),
+)
+def test_the_robust_designs_never_collide_from_fuzzed_crowded_states(seed, kind, name, noise):
+    scenario, poses = _crowded(seed, 5, kind)
+    controller = SAFE_UNDER_MULTIPLICATIVE[name](scenario)
+    assert controller_rollout(scenario, controller, 40, noise, seed, poses) == 0
+
+
+def test_the_gaussian_quantile_is_not_enough_under_bounded_noise():
+    """f = 1.28 at epsilon = 0.1: the first step's margin 0.64 D_M is less than the error can be."""
+    scenario, poses = _crowded(1, 6, "multiplicative")
+    controller = StochasticMPC(scenario, horizon=4, quantile="gaussian", time_limit=30.0)
+    assert controller_rollout(scenario, controller, 40, "adversarial", 1, poses) == 5
+
+
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_the_nominal_mpc_never_collides_without_disturbance_from_fuzzed_crowded_states(seed):
+    scenario, poses = _crowded(seed, 5, "none")
+    assert (
+        controller_rollout(scenario, NominalMPC(scenario, horizon=4, time_limit=30.0), 25, "uniform", seed, poses) == 0
+    )
+
+
+@pytest.mark.parametrize(
+    ("name", "seed", "collisions"), [("robust", 1, 19), ("distributed-robust", 1, 17), ("cbf", 7, 1)]
+)
+def test_under_additive_noise_spinning_drifts_and_the_robust_designs_can_collide(name, seed, collisions):
+    """Spinning drifts, their constraints turn infeasible, and the fallback (all spin) guarantees nothing."""
+    scenario, poses = _crowded(seed, 6, "additive")
+    controller = SAFE_UNDER_MULTIPLICATIVE[name](scenario)
+    assert controller_rollout(scenario, controller, 40, "adversarial", seed, poses) == collisions
