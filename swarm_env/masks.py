@@ -7,12 +7,38 @@ polytope of eq. (10) and outside the pair polytope around **every** position the
 margin (14) against the neighbour's whole one-step reachable set. So when every robot picks an
 allowed motion at the same time, each pair keeps ``h . (p_i - p_j) >= 2 R + D_M(m) + D_M(m')``
 for the motions actually taken, and no collision follows: sound for simultaneous moves with
-no coordination, at the price of conservatism.
+no coordination, at the price of conservatism. With ``horizon = H`` (:class:`ActionMasker`)
+the rule covers the motion and then ``H - 1`` steps of spinning, each ball grown by
+``(H - 1) D_M(spin)``. Where a robot has no such motion, spinning is allowed anyway (the least
+displacement) and nothing is guaranteed for it (:meth:`ActionMasker.safe` tells the two apart).
 
-Under the multiplicative model the spinning motion is never displaced and is always allowed
-(the neighbours' checks already cover a robot that stays). Under additive noise spinning
-drifts too; when a robot has no allowed motion at all, spinning is allowed anyway (the least
-displacement) and no guarantee is made for that step.
+**What is guaranteed**, for bounded noise (a robot's error after motion ``m`` at most
+``D_M(m)``, in any direction): a robot that takes a motion the rule proves safe does not hit
+an obstacle at the next step and keeps ``(H - 1) D_M(spin)`` of clearance; a pair where either
+robot does so does not collide and keeps ``2 (H - 1) D_M(spin)``. So a robot's collision with
+an obstacle needs ``H`` consecutive steps at which it had no proven-safe motion, and a pair's
+collision ``H`` such steps for both.
+
+- *No or multiplicative disturbance*: spinning is never displaced, hence always proven safe:
+  robots that take only allowed motions never collide (one-step safety is recursively
+  feasible; every ``H`` gives the same masks).
+- *Additive disturbance*: spinning drifts, so a robot can be left with no proven-safe motion
+  and the guarantee lasts ``H`` steps, not forever.
+- *Gaussian disturbance*: ``D_M`` is the 3-sigma value, so the above holds on the steps where
+  every draw lies within 3 sigma (a 2-D draw leaves that disc with probability ``e^-4.5 = 1.1 %``).
+
+| | none | bounded multiplicative | bounded additive | Gaussian |
+|---|---|---|---|---|
+| masks | holds | holds | for ``H`` steps after the last proven-safe motion; not forever | holds within 3 sigma |
+
+Tests that try to break each cell (``tests/test_safety_table.py``): robots choosing uniformly
+among their allowed motions or the one nearest to a collision, errors uniform, Gaussian cut at
+3 sigma and adversarial, from fuzzed crowded states, every built-in scenario and generated
+layouts, each step checked against the clearances above and each collision against the ``H``
+steps before it. The additive counterexample (a test): on ``crowd`` with additive noise of
+0.05 m/s, seed 4, the env's one-step masks (``parallel_env(..., action_mask=True)``) with each
+robot taking the greedy controller's motion where its mask allows it and spinning otherwise
+collide at step 95.
 """
 
 from __future__ import annotations
