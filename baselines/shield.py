@@ -8,25 +8,49 @@ coupled groups, branch-and-bound with lazily added pair constraints, over a sequ
 ``M`` rows, "motion ``m`` now, then spin" (:func:`baselines.problem.first_motion_table`), with
 the cost ``BIG * [m != proposed] + tie-break``: :class:`Shield`.
 
-Safe means: the next nominal positions satisfy the polytope constraints (10) with the robust
-margin (14) of the disturbance bound, ``D_M(m)`` per robot and ``D_M(m_i) + D_M(m_j)`` per pair,
-so the true positions stay outside every polytope (hence outside every disc: no collision).
+Safe means, with ``horizon = H``: the nominal positions of "the proposal, then ``H - 1`` steps
+of spinning" satisfy the polytope constraints (10) at each of those ``H`` steps, tightened by the
+error ball of eq. (12), ``R(k) = D_M(m) + (k - 1) D_M(spin)`` per robot and the sum of both
+balls per pair (eq. 14). Spinning does not move the nominal position, so the last step binds:
+a margin of ``D_M(m) + (H - 1) D_M(spin)``. The true positions stay outside every polytope
+grown by what is left of the ball, hence outside every disc: no collision. A failed proposal
+(the inner plan infeasible or without a plan, or the inner controller raising) is applied as
+every robot spinning, and is shielded like any other proposal.
 
-**What is guaranteed.**
+**What is guaranteed**, for bounded noise (a robot's error after motion ``m`` at most
+``D_M(m)``, in any direction):
 
-- *Multiplicative disturbance* (bounded): spinning never displaces a robot (``D_M(spin) = 0``),
-  so spinning is always allowed and the all-spin joint motion is always safe: from any state
-  outside every polytope, the shield keeps every later state outside every polytope, forever
-  (one-step safety is recursively feasible). Collisions cannot happen, whatever the policy.
-- *Additive disturbance* (bounded, ``D_d`` per step in every motion): spinning drifts, so no
-  one-step rule is recursively feasible. With ``horizon = H`` the shield checks the proposed
-  motion followed by ``H - 1`` steps of spinning, with the error ball growing by ``D_d`` every
-  step (eq. 12): whenever a safe joint motion exists, no collision can occur within the next
-  ``H`` steps. When none exists (a robot within ``H D_d`` of a polytope), every robot spins and
-  the step is counted as ``infeasible`` (a fallback); no guarantee holds from there.
-- *Gaussian disturbances* have no bound; the shield uses the 3-sigma value as ``D_M`` (the
-  scenario's ``displacement_bound``): a guarantee only on the event that the noise stays
-  within 3 sigma.
+- After every step at which the shield finds a safe joint motion, no robot collides, and from
+  the true state spinning cannot collide for ``H - 1`` more steps whatever the noise (clearance
+  ``>= (H - 1) D_M(spin)`` to obstacles, ``2 (H - 1) D_M(spin)`` between robots). Where it finds
+  none, every robot spins (a fallback, counted), so a collision needs ``H`` consecutive steps
+  without a safe joint motion.
+- *No or multiplicative disturbance*: spinning is never displaced (``D_M(spin) = 0``), so the
+  all-spin joint motion is always safe and every step has a safe joint motion: from any state
+  outside every polytope, no collision ever happens, whatever the policy (one-step safety is
+  recursively feasible; ``H = 1`` suffices and a larger ``H`` changes nothing).
+- *Additive disturbance*: spinning drifts by ``D_d`` per step, so no ``H`` makes the rule
+  recursively feasible: the guarantee lasts ``H`` steps after the last safe joint motion, not
+  forever.
+- *Gaussian disturbance*: no bound; ``D_M`` is the 3-sigma value (the scenario's
+  ``displacement_bound``), so the above holds on the steps where every draw lies within 3 sigma
+  (a 2-D draw leaves that disc with probability ``e^-4.5 = 1.1 %`` per robot-step).
+
+| | none | bounded multiplicative | bounded additive | Gaussian |
+|---|---|---|---|---|
+| shield | holds | holds | for ``H`` steps after the last safe joint motion; not forever | holds within 3 sigma |
+
+Tests that try to break each cell (``tests/test_safety_table.py``): random, seeking (each robot
+the motion nearest to a collision), always-failing and greedy proposers, errors uniform,
+Gaussian cut at 3 sigma and adversarial (full length towards the nearest obstacle or robot),
+from fuzzed crowded states (hypothesis), every built-in scenario and generated layouts; every
+approved step is checked against the clearance above, every collision against the ``H``
+consecutive fallbacks. Counterexamples of "not forever" (additive 0.05 m/s is ``D_d = 5 mm``):
+``swarm-eval --controller greedy --shield --scenario thesis --disturbance additive --magnitude 0.05
+--seeds 3 --workers 1`` collides at step 126, after 2 steps without a safe joint motion
+(``H = 1``, a test); with ``--shield-horizon 3`` the same command on ``--scenario thesis crowd
+--seeds 0..4`` has none, but ``--scenario crowd --magnitude 0.15 --seeds 0`` (``H = 3``)
+collides at step 148, after 18 such steps.
 """
 
 from __future__ import annotations
