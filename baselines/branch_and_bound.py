@@ -157,8 +157,9 @@ class GroupSearch:
         """Search until done, ``node_limit`` nodes expanded, or ``deadline`` (``time.perf_counter`` seconds).
 
         Returns:
-            ``(sequence index per member of the group or None, the limit that ended the search:
-            None, "node_limit" or "time_limit")``.
+            The pair ``(picked, limit)``, ``picked`` the sequence index per member of the group
+            (``None`` without a plan), ``limit`` the budget that ended the search (``None``,
+            ``"node_limit"`` or ``"time_limit"``).
         """
         self._deadline, self._node_limit = deadline, node_limit
         cand = self.cand

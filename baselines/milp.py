@@ -186,8 +186,9 @@ class MILPGroupSearch:
         same plan on any machine; the deadline is its wall-clock guard.
 
         Returns:
-            ``(sequence index per member of the group or None, the limit that ended the search:
-            None, "node_limit" or "time_limit")``.
+            The pair ``(picked, limit)``, ``picked`` the sequence index per member of the group
+            (``None`` without a plan), ``limit`` the budget that ended the search (``None``,
+            ``"node_limit"`` or ``"time_limit"``).
 
         Raises:
             RuntimeError: HiGHS returned a selection that fails the engine's own pair check

@@ -52,8 +52,9 @@ class GroupSolver(Protocol):
         """Search within ``node_limit`` nodes and until ``deadline`` (``time.perf_counter`` seconds).
 
         Returns:
-            ``(row of problem.sequences per member of the group or None, the limit that ended the
-            search: None, "node_limit" or "time_limit")``.
+            The pair ``(picked, limit)``, ``picked`` the row of ``problem.sequences`` per member of the group
+            (``None`` without a plan), ``limit`` the budget that ended the search (``None``,
+            ``"node_limit"`` or ``"time_limit"``).
         """
         ...
 
