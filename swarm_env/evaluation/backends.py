@@ -20,10 +20,12 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import os
 import signal
 import socket
 import subprocess
 import sys
+import traceback
 from collections import Counter, deque
 from collections.abc import Callable, Iterator, Sequence
 from multiprocessing.connection import Connection, wait
@@ -79,6 +81,7 @@ def _worker(conn: Connection, fn: Callable[[Any], Any]) -> None:
         try:
             outcome: tuple[bool, Any] = (True, fn(task))
         except Exception as err:  # noqa: BLE001 - the parent re-raises it
+            err.add_note(f"in worker {os.getpid()}:\n{traceback.format_exc()}")  # the traceback travels as a note
             outcome = (False, err)
         try:
             conn.send(outcome)
