@@ -119,8 +119,9 @@ def test_a_task_that_keeps_killing_workers_ends_the_sweep_naming_it(capsys):
 
 def test_a_task_error_reaches_the_caller_and_stops_the_workers():
     before = {pid for pid, _ in _descendants(os.getpid())}  # other tests may leave children of their own
-    with pytest.raises(ValueError, match="^task 3: bad$") as raised:
+    with pytest.raises(ValueError) as raised:
         list(backends.process_pool(_raises, list(range(8)), 2))
+    assert str(raised.value) == "task 3: bad"  # what the command line prints, one line
     assert "in _raises" in raised.value.__notes__[0]  # the worker's traceback, for a library caller
     assert not {pid for pid, _ in _descendants(os.getpid())} - before
 
