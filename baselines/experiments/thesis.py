@@ -32,7 +32,7 @@ from typing import Any
 
 from baselines.experiments.seed_experiments import BEYOND, DEPARTURES, EXPERIMENTS, Experiment, verdict
 from swarm_env.evaluation.registry import make_controller
-from swarm_env.evaluation.report import build_result
+from swarm_env.evaluation.report import build_result, solver_limit_steps
 from swarm_env.evaluation.runner import describe_disturbance, run_episode
 from swarm_env.evaluation.stats import format_rate
 from swarm_env.evaluation.sweep import EpisodeTask, default_workers, read_lines, run_sweep
@@ -227,7 +227,7 @@ def _row(exp: Experiment, scenario: Scenario, result: dict[str, Any]) -> str:
         f"| {exp.figure or 'beyond'} | {exp.controller} | {_describe_disturbance(scenario)} | {layouts} "
         f"| {format_rate(s['success_count'], n)} | {format_rate(s['collision_count'], n)} | {parked} "
         f"| {n - s['parked_count']} | {dist} | {_fmt(s['min_robot_clearance'])} | {_fmt(s['min_obstacle_clearance'])} "
-        f"| {s['fallbacks']} | {s['time_limit_steps']} | {_fmt(s['solve_time_ms_median'])} / "
+        f"| {s['fallbacks']} | {solver_limit_steps(s)} | {_fmt(s['solve_time_ms_median'])} / "
         f"{_fmt(s['solve_time_ms_p95'])} | {exp.seed_outcome} | {result['experiment']['verdict']} |"
     )
 
@@ -260,13 +260,13 @@ def _report(rows: list[tuple[Experiment, Scenario, list[dict[str, Any]]]], conte
         "robots, starts and goals with two obstacles of radius 0.15 m drawn within 0.2 m of their straight paths "
         "(one disturbance seed, 0, per layout). Parked step: median over the episodes that parked, bootstrap 95 % "
         "interval. 'At cap': episodes that ended at the step limit without every robot parked. 'Solver limit "
-        "steps': control steps where the branch-and-bound hit its time budget and returned its best plan so far. "
+        "steps': control steps where the branch-and-bound hit its node budget or its time guard and returned its best "
+        "plan so far. "
         "Final distances are those of the first episode; clearances are minima over the episodes.",
         "",
-        "Solve times are wall-clock on the shared machine. The switching MPCs' branch-and-bound has a 50 ms "
-        "wall-clock budget per step (`time_limit`); where it was hit ('solver limit steps') the plan was the best "
-        "found so far, so on a loaded machine those steps, and the episodes they are in, can differ from an idle "
-        "run. Every other step is the exact optimum and bit-reproducible.",
+        "Solve times are wall-clock on the shared machine. The switching MPCs' search has a budget of `node_limit` "
+        "nodes per step (a count: outcomes do not depend on the machine's load) and a 10 s wall-clock guard "
+        "(`time_limit`); where either was hit ('solver limit steps') the plan was the best found so far.",
         "",
         capped,
         "",

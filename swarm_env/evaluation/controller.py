@@ -27,7 +27,7 @@ import numpy as np
 from swarm_env.scenario import SAFE_MOTION, Scenario, load_scenario
 
 #: Statuses for which the plan's first motions are applied.
-APPLIED_STATUSES = ("optimal", "time_limit", "feasible")
+APPLIED_STATUSES = ("optimal", "node_limit", "time_limit", "feasible")
 #: How :class:`Metric` values of the steps become the episode's number.
 REDUCTIONS = ("sum", "max", "min", "last", "rate")
 
@@ -67,7 +67,8 @@ class Plan:
             and step (``(N, 1)``: the first motions only, from a controller without a horizon).
             SPEC section 5 calls this ``modes``; :attr:`modes` reads the same array.
         cost: objective value of the plan (``nan`` when there is none).
-        status: ``"optimal"``, ``"time_limit"`` (best found within the budget), ``"feasible"``,
+        status: ``"optimal"``, ``"node_limit"`` (best found within the node budget), ``"time_limit"`` (best found
+            before the wall-clock guard), ``"feasible"``,
             ``"infeasible"``, ``"error"`` or ``"fallback"``.
         predicted: ``(N, N_p + 1, 3)`` predicted poses of the plan, for plots (optional).
         info: controller-specific extras; the runner reads ``"metrics"`` (name ->

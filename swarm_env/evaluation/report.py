@@ -70,12 +70,18 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
     summary.update(_solve_times(records))
     summary["fallbacks"] = sum(r["fallbacks"] for r in records)
     summary["time_limit_steps"] = sum(r.get("statuses", {}).get("time_limit", 0) for r in records)
+    summary["node_limit_steps"] = sum(r.get("statuses", {}).get("node_limit", 0) for r in records)
     summary["min_robot_clearance"] = min(_present(r["min_robot_clearance"] for r in records), default=None)
     summary["min_obstacle_clearance"] = min(_present(r["min_obstacle_clearance"] for r in records), default=None)
     summary["constraint_violation_rate"] = round_or_none(
         float(np.mean([r["constraint_violation_rate"] for r in records])), 5
     )
     return summary
+
+
+def solver_limit_steps(summary: dict[str, Any]) -> int:
+    """Steps whose plan was the best found within a budget: the node limit or the wall-clock guard."""
+    return int(summary.get("time_limit_steps", 0)) + int(summary.get("node_limit_steps", 0))
 
 
 def _solve_times(records: list[dict[str, Any]]) -> dict[str, float | None]:
@@ -117,7 +123,7 @@ def format_table(results: list[dict[str, Any]]) -> str:
     """Side-by-side markdown table of several results: rates as ``k/n [lo, hi] %`` (Wilson 95 %)."""
     header = (
         "| controller | scenario | success | collisions | median parked step [95 % CI] | min robot clr (m) "
-        "| min obstacle clr (m) | fallbacks | time-limit steps | solve median (ms) | solve p95 (ms) |"
+        "| min obstacle clr (m) | fallbacks | solver-limit steps | solve median (ms) | solve p95 (ms) |"
     )
     lines = [header, "|" + "---|" * 11]
     for r in results:
@@ -132,7 +138,7 @@ def format_table(results: list[dict[str, Any]]) -> str:
             f"| {_pct(s['success_rate'], s['success_ci95'], s['success_count'], n)} "
             f"| {_pct(s['collision_rate'], s['collision_ci95'], s['collision_count'], n)} | {parked} "
             f"| {fmt(s['min_robot_clearance'])} | {fmt(s['min_obstacle_clearance'])} | {s['fallbacks']} "
-            f"| {s['time_limit_steps']} | {fmt(s['solve_time_ms_median'])} | {fmt(s['solve_time_ms_p95'])} |"
+            f"| {solver_limit_steps(s)} | {fmt(s['solve_time_ms_median'])} | {fmt(s['solve_time_ms_p95'])} |"
         )
     return "\n".join(lines)
 
