@@ -52,7 +52,7 @@ class CBFSettings(SwitchingSettings):
     margin: float = 0.0
     """Cushion subtracted from every clearance (m), on top of the disturbance bound."""
     disturbance_bound: float | None = None
-    """D_M of the fastest motion (scaled by speed): None from the scenario's disturbance."""
+    """D_M of the most displaced motion, spread as the disturbance kind says: None from the scenario's disturbance."""
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -37,7 +37,8 @@ class DistributedSettings(StochasticSettings):
     """Robots farther apart ignore each other (m); None: the smallest radius that keeps every pair that can meet
     within the horizon in contact (the guarantee holds only then)."""
     disturbance_bound: float | None = None
-    """D_M of the robust strategy: None from the scenario's disturbance, a number for the fastest motion."""
+    """D_M of the robust strategy: None from the scenario's disturbance; a number is the bound of the most displaced
+    motion, spread as the disturbance kind says."""
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -75,9 +75,9 @@ class RobustSettings(SwitchingSettings):
     """Robust MPC settings (section 3.2)."""
 
     disturbance_bound: float | tuple[float, ...] | None = None
-    """``D_M``: ``None`` from the scenario's disturbance; a number is the bound of the fastest
-    motion, scaled by ``|v_sigma| / a_1`` for the others (multiplicative model); a list gives one
-    bound per motion."""
+    """``D_M``: ``None`` from the scenario's disturbance; a number is the bound of the most displaced
+    motion, spread as the disturbance kind says (scaled by ``|v_sigma| / a_1`` under multiplicative
+    noise, the same for every motion under additive noise); a list gives one bound per motion."""
     cost: Literal["worst_case", "nominal"] = "worst_case"
     """Stage cost: ``"worst_case"`` (13), the seed's, or ``"nominal"`` (9) (the ablation's tightening only)."""
     tightening: bool = True
@@ -102,7 +102,9 @@ class StochasticSettings(SwitchingSettings):
     """``Sigma(0)`` per axis (m^2)."""
     variance: float | tuple[float, ...] | None = None
     """``Sigma_D``: ``None`` from the scenario's disturbance; a number is the per-axis variance of
-    the fastest motion, scaled by ``(|v_sigma| / a_1)^2``; a list gives one value per motion."""
+    the most displaced motion, spread as the disturbance kind says (scaled by ``(|v_sigma| / a_1)^2``
+    under multiplicative noise, the same for every motion under additive noise); a list gives one
+    value per motion."""
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -144,7 +144,14 @@ class Shield:
         deadline = time.perf_counter() + self.settings.time_limit
         reason = "no safe motion"
         solution = solve(
-            problem, positions, costs, feasible, deadline, group_solver=self.group_solver, infeasible_reason=reason
+            problem,
+            positions,
+            costs,
+            feasible,
+            deadline,
+            group_solver=self.group_solver,
+            node_limit=self.settings.node_limit,
+            infeasible_reason=reason,
         )
         if solution.choice is None:
             return np.full(n, SAFE_MOTION), solution.status, solution.info
