@@ -307,3 +307,25 @@ def test_run_failing_before_writing_removes_only_the_folder_it_created(tmp_path,
         assert existing.is_dir()
     finally:
         torch.set_num_threads(threads)
+
+
+def test_a_learned_policy_runs_in_two_worker_processes_like_in_one(trained, tmp_path):
+    """Workers of a process that has loaded torch start fresh: a forked one would hang in torch."""
+    episodes = {}
+    for workers in ("1", "2"):
+        out = tmp_path / f"w{workers}.json"
+        args = ("--controller", f"ppo:{trained / 'model.zip'}", "--scenario", "thesis", "--seeds", "0..3")
+        result = subprocess.run(
+            [sys.executable, "-m", "swarm_env.evaluation.cli", *args, "--max-steps", "30", "--json", str(out)]
+            + ["--no-progress", "--workers", workers],
+            capture_output=True,
+            text=True,
+            timeout=240,
+        )
+        assert result.returncode == 0, result.stderr
+        drop = ("solve_time_ms",)
+        episodes[workers] = [
+            {k: v for k, v in e.items() if k not in drop} for e in json.loads(out.read_text())["episodes"]
+        ]
+    assert len(episodes["2"]) == 4
+    assert episodes["1"] == episodes["2"]

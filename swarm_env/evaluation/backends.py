@@ -147,9 +147,12 @@ def process_pool(
             is raised here as it was.
     """
     # fork where the platform has it: workers inherit the imported packages instead of paying
-    # seconds of imports each (torch, cvxpy); elsewhere spawn. Outcomes do not depend on it.
+    # seconds of imports each (cvxpy, scipy); elsewhere spawn. Not once torch is loaded: a forked
+    # child of a process whose torch has used its thread pool hangs in its first torch call (the
+    # pool's threads do not survive a fork). Outcomes do not depend on the start method.
     methods = multiprocessing.get_all_start_methods()
-    context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    fork = "fork" in methods and "torch" not in sys.modules
+    context = multiprocessing.get_context("fork" if fork else "spawn")
     queue, losses, left = deque(range(len(tasks))), Counter[int](), len(tasks)
     slots = [_Slot(context, fn) for _ in range(min(workers, len(tasks)))]
     finished = False
