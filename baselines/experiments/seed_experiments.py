@@ -42,6 +42,18 @@ DEPARTURES = (
     "other have both moved less than `D_p` in 40 steps, one of them yields: it backs along its own reference "
     "history until it is clear of the other's geodesic path (the one whose way back stays farther from the "
     "other's way forward).",
+    "**Our choices where the seed gives no number.** The thesis scenario's two obstacles are ours (the seed "
+    "publishes none); the prediction horizon `N_p = 8` of the switching MPCs, the polytope's `n = 8` faces and "
+    "the goal tolerance of 0.05 m (a robot is parked when `|p - goal| <= 0.05 m`) are ours too.",
+    "**One disturbance draw per sampling step.** The disturbance of eqs. (5)-(7) is drawn once per step and held "
+    "for the whole step: it perturbs the displacement of the step of eq. (8), not a continuous-time motion.",
+    "**The chance constraint on the face with most room.** The polytope constraint (10) holds when a position is "
+    "beyond at least one face; the stochastic MPC tightens that one test, `max_f h_f (p - c) >= rho + "
+    "f(eps) sqrt(Sigma)`, so the probability bound of (17)-(19) is the one of the face with most room, not of "
+    "each face.",
+    "**Infeasible steps spin.** Where a controller finds no feasible plan (or its solver fails), every robot "
+    "takes the spinning motion for that step, the safe motion of the multiplicative model; the step is counted "
+    "as a fallback.",
 )
 
 
