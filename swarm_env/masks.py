@@ -85,7 +85,7 @@ class ActionMasker:
         self._turns = increments.turn
         self._steppers: dict[tuple[int, ...], Stepper] = {}  # one per batch shape, its buffers reused
         self.bound = scenario.disturbance.displacement_bound(robot.v, scenario.dt)  # (M,)
-        self.reach = self.bound + (self.horizon - 1) * self.bound[SAFE_MOTION] if self.horizon > 1 else self.bound
+        self.reach = self.bound + (self.horizon - 1) * self.bound[SAFE_MOTION]  # (M,); H = 1: the bound itself
         self.spin_always = self.bound[SAFE_MOTION] == 0.0 and robot.v[SAFE_MOTION] == 0.0
         self.centers = scenario.obstacle_centers  # (K, 2)
         self.obstacle_rho = scenario.obstacle_radii + robot.radius  # (K,)
@@ -100,7 +100,8 @@ class ActionMasker:
         displacement), for which nothing is guaranteed.
         """
         ok = self.safe(poses)
-        ok[..., SAFE_MOTION] |= ~ok.any(axis=-1)
+        if not self.spin_always:  # otherwise spinning is already allowed everywhere
+            ok[..., SAFE_MOTION] |= ~ok.any(axis=-1)
         return ok.astype(np.int8)
 
     def safe(self, poses: np.ndarray) -> np.ndarray:
