@@ -18,6 +18,11 @@ solved jointly and exactly by the engine's coupled-group search. Spinning keeps
 ``h(x+) = h(x)``, feasible whenever ``h(x) >= 0``: under no or multiplicative disturbance the
 all-spin motion is always a certificate, and the fallback. Robots that block each other spin
 forever (no liveness): a deadlock, counted as a time-out by the evaluator.
+
+What it guarantees, by disturbance (the safety table of the site's safety page; collisions at
+the sampling instants): none and bounded multiplicative, holds; bounded additive, not
+guaranteed (spinning drifts: at additive 0.2, 2/5 crowd episodes collide); Gaussian
+multiplicative, holds within 3 sigma; Gaussian additive, not guaranteed.
 """
 
 from __future__ import annotations

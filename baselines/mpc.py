@@ -12,6 +12,19 @@ its design (:meth:`SwitchingMPC.strategies`) and, every step, takes the exact jo
 | :class:`StochasticMPC` | variance ``Sigma``, eq. (15) | expectation, eq. (16) | chance, eq. (18)-(19) |
 
 A new design is a subclass with a ``name``, a ``settings_class`` and :meth:`SwitchingMPC.strategies`.
+
+What each guarantees, by disturbance (the safety table of the site's safety page, each cell
+tried by the test named there; collisions at the sampling instants):
+
+| controller | none | bounded multiplicative | bounded additive | Gaussian multiplicative | Gaussian additive |
+|---|---|---|---|---|---|
+| nominal | holds | not guaranteed | not guaranteed | not guaranteed | not guaranteed |
+| robust | holds | holds | not guaranteed | holds within 3 sigma | not guaranteed |
+| stochastic | holds | chance constraints | not guaranteed | chance constraints | not guaranteed |
+
+"Holds" rests on the all-spin sequence adding no uncertainty (spinning is never displaced
+without disturbance or under multiplicative noise), so it is always feasible; under additive
+noise spinning drifts and recursive feasibility is lost.
 """
 
 from __future__ import annotations
