@@ -5,6 +5,11 @@ PPO policy included) is stepped against the PettingZoo env, which owns the dynam
 disturbances and the collision check. The runner only measures: clearances with
 :mod:`swarm_env.geometry`, solve times and fallbacks from the controller's stats, and the
 metrics a controller reports by name in its plans (:class:`~swarm_env.evaluation.controller.Metric`).
+
+A step where the controller fails, by raising or by returning motions the env cannot apply (not
+an ``(N, N_p)`` integer array, a motion out of ``[0, M)``, NaN), is a failed step: every robot
+spins for it, the fallback is counted, and the record's ``"failures"`` says at which steps and
+why (:func:`run_episode`). The episode and the sweep go on.
 """
 
 from __future__ import annotations
@@ -15,11 +20,11 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
-from swarm_env.evaluation.controller import Controller, Metric, Plan
+from swarm_env.evaluation.controller import APPLIED_STATUSES, Controller, Metric, Plan
 from swarm_env.evaluation.report import build_result, round_or_none
 from swarm_env.geometry import face_normals, min_clearances, polytope_margin
 from swarm_env.parking_v0 import parallel_env
-from swarm_env.scenario import Scenario
+from swarm_env.scenario import SAFE_MOTION, Scenario
 from swarm_env.validation import check_int
 
 
@@ -69,6 +74,93 @@ def constraint_violations(positions: np.ndarray, scenario: Scenario, faces: int)
         np.fill_diagonal(pair, np.inf)
         violated |= (pair < 0).any(axis=1)
     return violated
+
+
+#: Failed steps an episode record lists in ``failures["steps"]`` (``failures["count"]`` counts them all).
+FAILURES_LISTED = 10
+#: Characters of a failure's reason kept in the record (an exception's message may hold whole arrays).
+REASON_LENGTH = 200
+
+
+def plan_problem(plan: Plan, n_robots: int, n_motions: int) -> str | None:
+    """Why the env cannot apply a plan's first motions, or ``None`` when it can.
+
+    A plan whose status says its motions are applied (``APPLIED_STATUSES``) must hold an
+    ``(N, N_p)`` integer array whose first column lies in ``[0, n_motions)``: NaN and fractional
+    motions are not motions. A plan of another status is never applied (every robot spins).
+
+    Args:
+        plan: a controller's plan of one step.
+        n_robots: ``N``.
+        n_motions: ``M``.
+    """
+    if plan.status not in APPLIED_STATUSES:
+        return None
+    motions = np.asarray(plan.motions)
+    if motions.dtype.kind not in "iu":
+        flat = motions.ravel()
+        if motions.dtype.kind in "fc" and flat.size:  # a NaN first: the value that names the fault
+            nan = np.flatnonzero(np.isnan(flat))
+            example = f", such as {flat[nan[0] if nan.size else 0].item()!r}"
+        else:
+            example = ""
+        return f"motions: expected integer motion indices, got dtype {motions.dtype}{example}"
+    if motions.ndim != 2 or motions.shape[0] != n_robots or motions.shape[1] < 1:
+        return f"motions: expected shape ({n_robots}, N_p), got {motions.shape}"
+    outside = np.flatnonzero((motions[:, 0] < 0) | (motions[:, 0] >= n_motions))
+    if outside.size:
+        i = int(outside[0])
+        return f"motions: robot {i}: motion {int(motions[i, 0])} is not in [0, {n_motions})"
+    return None
+
+
+def actions_problem(actions: Any, agents: list[str], n_motions: int) -> str | None:
+    """Why ``actions`` (from :meth:`Controller.act`) is not ``{agent: motion}`` over ``agents``; ``None``: it is."""
+    if not isinstance(actions, dict) or set(actions) != set(agents):
+        return f"actions: expected {{agent: motion}} over {agents[0]} .. {agents[-1]}, got {_clip(repr(actions))}"
+    for agent, value in actions.items():
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 0 <= value < n_motions:
+            return f"actions[{agent!r}]: motion {value!r} is not an integer in [0, {n_motions})"
+    return None
+
+
+def _clip(text: str) -> str:
+    """``text`` on one line, at most :data:`REASON_LENGTH` characters."""
+    text = " ".join(text.split())
+    return text if len(text) <= REASON_LENGTH else text[: REASON_LENGTH - 3] + "..."
+
+
+def _step_actions(controller: Controller, poses: np.ndarray) -> tuple[dict[str, int], Plan | None, str | None]:
+    """The controller's motions for one step, its plan, and why the step failed (``None``: it did not).
+
+    A failed step spins every robot. A plan that raised inside :meth:`Controller.act` is
+    already counted there (status ``"error"``, a fallback); a motion the env cannot apply is
+    counted here the same way, so ``statuses`` and ``fallbacks`` say what was applied.
+    """
+    stats, before = controller.stats, controller.last_plan
+    errors = len(stats.errors)
+    try:
+        actions: Any = controller.act(poses)
+        raised = None
+    except Exception as err:  # noqa: BLE001 - a failed step must not end the episode or the sweep
+        actions, raised = None, f"{type(err).__name__}: {err}"
+    plan = controller.last_plan if controller.last_plan is not before else None
+    n_motions = controller.scenario.robot.n_motions
+    problem = None if plan is None else plan_problem(plan, len(controller.agents), n_motions)
+    problem = problem or actions_problem(actions, controller.agents, n_motions)
+    if problem is None and raised is None:
+        reason = stats.errors[-1] if len(stats.errors) > errors else None  # the plan raised; act spun
+        return actions, controller.last_plan, None if reason is None else _clip(reason)
+    reason = _clip(problem or raised or "")
+    stats.errors.append(reason)
+    if plan is not None and stats.statuses[plan.status] > 0:  # act counted it as applied
+        stats.statuses[plan.status] -= 1
+        if not stats.statuses[plan.status]:
+            del stats.statuses[plan.status]
+    stats.statuses["error"] += 1
+    stats.fallbacks += 1
+    spin = Plan.fallback(len(controller.agents), status="error")
+    return {agent: SAFE_MOTION for agent in controller.agents}, spin, reason
 
 
 class _Meter:
@@ -139,6 +231,12 @@ def run_episode(
     name, after the common fields) and ``"overlays"`` (kept per step for the figures).
     Constraint violations are counted against the controller's :attr:`Controller.faces`.
 
+    A failed step (the controller raised, or returned motions the env cannot apply:
+    :func:`plan_problem`, :func:`actions_problem`) spins every robot and the episode goes on; the record then holds
+    ``"failures": {"count": n, "steps": [{"step": k, "reason": "..."}, ...]}`` (``k`` counts
+    the steps before it; the first :data:`FAILURES_LISTED` listed). A record without failures
+    has no such field, so the lines of episodes that never failed read as they always did.
+
     Args:
         controller: the policy; it is reset first.
         scenario: the task, with the disturbance to simulate.
@@ -153,16 +251,22 @@ def run_episode(
     poses = env.poses
     trajectory = [poses]
     parked = np.zeros(scenario.n_robots, dtype=bool)
+    failures: list[dict[str, Any]] = []
     while env.agents:
-        actions = controller.act(poses)
-        meter.plan(controller.last_plan)
+        actions, plan, reason = _step_actions(controller, poses)
+        if reason is not None:
+            failures.append({"step": len(trajectory) - 1, "reason": reason})
+        meter.plan(plan)
         _, _, _, _, infos = env.step(actions)
         poses = env.poses
         trajectory.append(poses)
         meter.step(poses)
         parked = np.array([infos[a]["parked"] for a in controller.agents])
+    record = _record(controller, seed, meter, poses, len(trajectory) - 1, bool(parked.all()))
+    if failures:
+        record = _with_failures(record, failures)
     return Episode(
-        record=_record(controller, seed, meter, poses, len(trajectory) - 1, bool(parked.all())),
+        record=record,
         trajectory=np.stack(trajectory),
         overlays=meter.overlays,
         last_plan=controller.last_plan,
@@ -190,13 +294,24 @@ def _record(
         "constraint_violation_rate": round_or_none(meter.violations / max(meter.robot_steps, 1), 5),
     }
     if stats.errors:
-        record["errors"] = sorted(set(stats.errors))[:5]
+        record["errors"] = sorted({_clip(error) for error in stats.errors})[:5]
     record["step_solve_ms"] = [round(t, 4) for t in stats.solve_times_ms]
     for name, value in meter.metric_fields().items():
         if name in record:
             raise ValueError(f"metrics: {name!r} is a field of every record; a controller's metric needs its own name")
         record[name] = value
     return record
+
+
+def _with_failures(record: dict[str, Any], failures: list[dict[str, Any]]) -> dict[str, Any]:
+    """``record`` with its ``"failures"`` after ``"errors"`` (the distinct reasons), before the per-step fields."""
+    entry = {"count": len(failures), "steps": failures[:FAILURES_LISTED]}
+    out: dict[str, Any] = {}
+    for key, value in record.items():
+        if key == "step_solve_ms":
+            out["failures"] = entry
+        out[key] = value
+    return out
 
 
 def evaluate(
