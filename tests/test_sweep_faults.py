@@ -3,6 +3,7 @@ controllers that fail inside an episode, and results files that cannot be writte
 
 import contextlib
 import dataclasses
+import errno
 import json
 import os
 import secrets
@@ -20,11 +21,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm_env.evaluation import backends
+from swarm_env.evaluation import backends, sweep
+from swarm_env.evaluation.cli import main as swarm_eval
 from swarm_env.evaluation.controller import Controller, Plan, build_settings
 from swarm_env.evaluation.registry import CONTROLLERS
 from swarm_env.evaluation.runner import FAILURES_LISTED, run_episode
-from swarm_env.evaluation.sweep import EpisodeTask, grid, read_lines, run_sweep
+from swarm_env.evaluation.sweep import EpisodeTask, LineWriter, ResultsFileError, grid, read_lines, run_sweep
 from swarm_env.parking_v0 import parallel_env
 from swarm_env.scenario import load_scenario
 
@@ -296,6 +298,110 @@ def test_a_sweep_goes_on_past_failing_steps_and_records_them(faulty, tmp_path):
     assert read_lines(results) == lines and len(lines) == 4
     assert [line["failures"]["count"] if "failures" in line else 0 for line in lines] == [3, 3, 0, 0]
     assert all(line["steps"] == 9 for line in lines)
+
+
+# -- results files the OS refuses -----------------------------------------------------------
+
+GREEDY = ["--controller", "greedy", "--max-steps", "3", "--workers", "1", "--no-progress"]
+
+
+def _greedy_tasks(seeds):
+    return grid(["greedy"], [("thesis", ["thesis"])], seeds, lambda _: {}, {}, 3)
+
+
+def _refuse_writes_under(monkeypatch, folder):
+    """``chmod`` ``folder`` read-only; for root, whom modes do not stop, ``os.open`` refuses it as the kernel would."""
+    folder.chmod(0o555)
+    for path in folder.iterdir():
+        path.chmod(0o444)
+    if os.access(folder, os.W_OK):
+        real = os.open
+
+        def refusing(path, flags, *args, **kwargs):
+            if Path(path).parent == folder and flags & (os.O_WRONLY | os.O_RDWR):
+                raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(path))
+            return real(path, flags, *args, **kwargs)
+
+        monkeypatch.setattr(sweep.os, "open", refusing)
+
+
+def test_a_results_file_in_a_read_only_folder_fails_in_one_line_before_any_episode(tmp_path, monkeypatch, capsys):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    _refuse_writes_under(monkeypatch, folder)
+    try:
+        assert swarm_eval([*GREEDY, "--results", str(folder / "out.jsonl.gz")]) == 1
+    finally:
+        folder.chmod(0o755)
+    out, err = capsys.readouterr()
+    assert err == (
+        f"swarm-eval: error: results: cannot open {str(folder / 'out.jsonl.gz')!r}: Permission denied; "
+        "every earlier line is intact, continue with --resume\n"
+    )
+    assert out == "" and not (folder / "out.jsonl.gz").exists()
+
+
+def test_a_read_only_results_file_is_left_as_it_was(tmp_path, monkeypatch, capsys):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    results = folder / "kept.jsonl.gz"
+    assert swarm_eval([*GREEDY, "--seeds", "0..1", "--results", str(results)]) == 0
+    before = results.read_bytes()
+    _refuse_writes_under(monkeypatch, folder)
+    try:
+        assert swarm_eval([*GREEDY, "--seeds", "0..3", "--results", str(results), "--resume"]) == 1
+    finally:
+        folder.chmod(0o755)
+        results.chmod(0o644)
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "results: cannot open" in err and "Permission denied" in err
+    assert results.read_bytes() == before and [line["seed"] for line in read_lines(results)] == [0, 1]
+
+
+@pytest.mark.parametrize("suffix", [".jsonl", ".jsonl.gz"])
+def test_a_full_disk_leaves_no_torn_line_and_the_sweep_resumes_to_every_episode_once(tmp_path, monkeypatch, suffix):
+    results = tmp_path / f"full{suffix}"
+    tasks = _greedy_tasks(range(4))
+    real, calls = os.write, []
+
+    def filling(fd, data):
+        """The disk fills during the third line: half of it goes down, then ENOSPC."""
+        calls.append(len(data))
+        if len(calls) == 3:
+            return real(fd, bytes(data[: len(data) // 2]))
+        if len(calls) == 4:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(fd, data)
+
+    monkeypatch.setattr(sweep.os, "write", filling)
+    with pytest.raises(ResultsFileError) as raised:
+        run_sweep(tasks, workers=1, results=results, show_progress=False)
+    assert raised.value.errno == errno.ENOSPC
+    assert str(raised.value) == (
+        f"results: cannot write to {str(results)!r}: No space left on device; "
+        "every earlier line is intact, continue with --resume"
+    )
+    monkeypatch.undo()
+    kept = results.read_bytes()
+    stored = read_lines(results)
+    assert [line["seed"] for line in stored] == [0, 1]
+    rewritten = tmp_path / f"rewritten{suffix}"
+    with LineWriter(rewritten) as writer:  # the two complete lines, and not a byte more
+        for line in stored:
+            writer.write(line)
+    assert kept == rewritten.read_bytes()
+    lines = run_sweep(tasks, workers=1, results=results, resume=True, show_progress=False)
+    assert results.read_bytes().startswith(kept)  # nothing already written is rewritten
+    assert [line["seed"] for line in read_lines(results)] == [0, 1, 2, 3]
+    assert _outcomes(lines) == _outcomes(run_sweep(tasks, workers=1, show_progress=False))
+
+
+def test_dev_full_refuses_every_line_with_the_os_error(tmp_path):
+    with LineWriter(Path("/dev/full")) as writer, pytest.raises(ResultsFileError) as raised:
+        writer.write({"schema": sweep.LINE_SCHEMA, "key": "x"})
+    assert raised.value.errno == errno.ENOSPC and "'/dev/full': No space left on device" in str(raised.value)
+    with pytest.raises(ValueError, match=r"^results: '/dev/full' is not a regular file"):
+        run_sweep(_greedy_tasks([0]), workers=1, results=Path("/dev/full"), show_progress=False)
 
 
 # -- Ray -------------------------------------------------------------------------------------

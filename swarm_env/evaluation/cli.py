@@ -256,6 +256,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"swarm-eval: error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:  # a results, JSON or figure file the OS refuses: the run failed, not its arguments
+        print(f"swarm-eval: error: {err}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         # every finished episode is already in --results: the sweep's state is that file alone
         then = ", continue with --resume" if args.results is not None else ""

@@ -11,11 +11,13 @@ A results file is plain text (``.jsonl``) or gzip (``.jsonl.gz``), told apart by
 ``.gz`` file grows by one gzip member per line: the concatenation of members is itself a valid
 gzip file, so an append never touches the bytes already written, and a writer killed mid-member
 leaves every earlier line readable (:func:`read_lines` cuts the torn member off, as it cuts a
-torn plain line).
+torn plain line). A write the OS refuses (a full disk, a read-only file) is undone to the end of
+the last complete line and raises :class:`ResultsFileError`, naming the file and the OS error.
 """
 
 from __future__ import annotations
 
+import contextlib
 import gzip
 import json
 import os
@@ -145,6 +147,22 @@ def build(name: str, scenario: Scenario, settings: dict[str, Any], wrapper: str 
     return wrap(controller, wrapper, **settings.get(wrapper, {})) if wrapper else controller
 
 
+class ResultsFileError(OSError):
+    """A results file the OS does not let the sweep read or write; the message names the file and the OS error.
+
+    Every line written before the failure is intact: a sweep continues with ``resume``.
+    """
+
+
+def _os_error(path: Path, doing: str, err: OSError) -> ResultsFileError:
+    reason = err.strerror or str(err)
+    error = ResultsFileError(
+        f"results: cannot {doing} {str(path)!r}: {reason}; every earlier line is intact, continue with --resume"
+    )
+    error.errno = err.errno
+    return error
+
+
 def is_gzip(path: Path) -> bool:
     """Whether the results file ``path`` is gzip (by its name: ``.gz``)."""
     return path.suffix == ".gz"
@@ -154,18 +172,28 @@ def read_lines(path: Path) -> list[dict[str, Any]]:
     """The complete lines of a results file (``.jsonl`` or ``.jsonl.gz``); a torn end (a killed writer) is cut off.
 
     Raises:
-        ValueError: a complete line that is not a swarm-eval-episode/1 JSON object, or a ``.gz`` file
-            whose complete members do not end at a line end.
+        ValueError: a directory or another file that is not a regular file, a complete line that is
+            not a swarm-eval-episode/1 JSON object, or a ``.gz`` file whose complete members do
+            not end at a line end.
+        ResultsFileError: a file the OS does not let us read, or whose torn end cannot be cut.
     """
     if not path.exists():
         return []
     if path.is_dir():
         raise ValueError(f"results: {str(path)!r} is a directory, expected a .jsonl or .jsonl.gz file")
-    raw = path.read_bytes()
+    if not path.is_file():  # a device such as /dev/full reads forever
+        raise ValueError(f"results: {str(path)!r} is not a regular file, expected a .jsonl or .jsonl.gz file")
+    try:
+        raw = path.read_bytes()
+    except OSError as err:
+        raise _os_error(path, "read", err) from None
     data, cut = _gunzip(raw, path) if is_gzip(path) else _plain(raw)
     if cut < len(raw):
-        with path.open("r+b") as handle:  # drop the torn end so appends start on a fresh line or member
-            handle.truncate(cut)
+        try:
+            with path.open("r+b") as handle:  # drop the torn end so appends start on a fresh line or member
+                handle.truncate(cut)
+        except OSError as err:
+            raise _os_error(path, "cut the torn last line of", err) from None
     lines = []
     for number, text in enumerate(data.decode().splitlines(), start=1):
         try:
@@ -214,21 +242,43 @@ def _gunzip(raw: bytes, path: Path) -> tuple[bytes, int]:
 class LineWriter:
     """Appends results lines to a ``.jsonl`` file, or one gzip member per line to a ``.jsonl.gz`` file.
 
-    Each line is flushed as it is written, so a killed process loses at most the line it was writing.
+    Each line goes to the OS as it is written (no buffer of ours), so a killed process loses at
+    most the line it was writing. A write the OS refuses part-way (a full disk) is cut back to
+    where the line began, so the file never holds a torn line that a later append would follow.
+
+    Raises:
+        ResultsFileError: the file cannot be created, opened or written (naming it and the OS error).
     """
 
     def __init__(self, path: Path) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = path
         self._gzip = is_gzip(path)
-        self._handle = path.open("ab")
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._fd: int | None = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+        except OSError as err:
+            raise _os_error(path, "open", err) from None
 
     def write(self, line: dict[str, Any]) -> None:
+        """Append one line (one gzip member for ``.gz``), all of it or none of it."""
+        if self._fd is None:
+            raise ValueError(f"results: {str(self.path)!r} is closed")
         data = (json.dumps(line) + "\n").encode()
-        self._handle.write(gzip.compress(data, mtime=0) if self._gzip else data)
-        self._handle.flush()
+        view = memoryview(gzip.compress(data, mtime=0) if self._gzip else data)
+        start = os.lseek(self._fd, 0, os.SEEK_END)
+        written = 0
+        try:
+            while written < len(view):  # os.write may take part of the bytes
+                written += os.write(self._fd, view[written:])
+        except OSError as err:
+            with contextlib.suppress(OSError):  # a device cannot be truncated; it keeps nothing either
+                os.ftruncate(self._fd, start)
+            raise _os_error(self.path, "write to", err) from None
 
     def close(self) -> None:
-        self._handle.close()
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
     def __enter__(self) -> LineWriter:
         return self
@@ -279,6 +329,8 @@ def run_sweep(
         ValueError: a results file that exists without ``resume`` and holds lines of these
             tasks, a bad worker count or backend, a worker that could not build its task, a
             Ray cluster that does not answer, or an episode that keeps killing its workers.
+        ResultsFileError: ``results`` cannot be read or written (a full disk, a read-only file);
+            the lines written before are intact.
     """
     workers = default_workers() if workers is None else workers
     check_int("workers", workers, 1)
