@@ -300,6 +300,56 @@ def test_a_sweep_goes_on_past_failing_steps_and_records_them(faulty, tmp_path):
     assert all(line["steps"] == 9 for line in lines)
 
 
+# -- learned policies that output NaN ---------------------------------------------------------
+
+POLICIES = {"ppo": "results/rl/model.zip", "maskable-ppo": "results/rl/maskable/model.zip"}
+
+
+def _policy(name, path=None):
+    pytest.importorskip("stable_baselines3")
+    from train.policy import MaskablePPOController, PPOController
+
+    cls = {"ppo": PPOController, "maskable-ppo": MaskablePPOController}[name]
+    return cls(load_scenario("thesis"), path or POLICIES[name])
+
+
+@pytest.mark.parametrize("name", sorted(POLICIES))
+def test_a_policy_with_nan_weights_is_refused_when_it_loads_in_one_line(name, tmp_path, capsys):
+    import torch
+
+    controller = _policy(name)
+    with torch.no_grad():
+        controller.model.policy.action_net.weight[1, 3] = float("nan")
+    path = tmp_path / "nan.zip"
+    controller.model.save(path)
+    with pytest.raises(
+        ValueError, match=r"has a non-finite weight \(nan in action_net.weight\); the policy outputs NaN"
+    ):
+        _policy(name, path)
+    assert swarm_eval(["--controller", f"{name}:{path}", "--max-steps", "2", "--workers", "1", "--no-progress"]) == 2
+    assert capsys.readouterr().err == (
+        f"swarm-eval: error: model: {str(path)!r} has a non-finite weight (nan in action_net.weight); "
+        "the policy outputs NaN, retrain it\n"
+    )
+
+
+@pytest.mark.parametrize("name", sorted(POLICIES))
+def test_a_policy_whose_logits_overflow_fails_its_steps_naming_itself_and_the_value(name):
+    import torch
+
+    controller = _policy(name)
+    with torch.no_grad():  # finite weights (float32 holds 3e38) whose products overflow: logits inf - inf = nan
+        controller.model.policy.action_net.weight.fill_(3e38)
+    scenario = controller.scenario
+    episode = run_episode(controller, scenario, seed=0, max_steps=4)
+    reason = (
+        f"ValueError: {name}: {POLICIES[name]!r}: the policy's action logits of robots [0, 1, 2] are not finite "
+        "(nan) at finite observations, from finite weights: they overflow"
+    )
+    assert episode.record["failures"] == {"count": 4, "steps": [{"step": k, "reason": reason} for k in range(4)]}
+    np.testing.assert_array_equal(episode.trajectory[-1], _spun_rollout(scenario, 4, set(range(4))))
+
+
 # -- results files the OS refuses -----------------------------------------------------------
 
 GREEDY = ["--controller", "greedy", "--max-steps", "3", "--workers", "1", "--no-progress"]

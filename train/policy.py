@@ -8,6 +8,12 @@ the plan is the first motion of each robot, ``modes`` ``(N, 1)``, like the tube 
 ``maskable-ppo:PATH`` (:class:`MaskablePPOController`) loads an sb3-contrib MaskablePPO model and
 masks its motions with the env's action masks. Both expose ``probabilities(poses)``, the
 policy's ``(N, M)`` action distribution, which the safety shield uses to break ties.
+
+A policy that cannot give a number is caught where it shows: a model whose weights are not all
+finite is refused when it loads (every step would be NaN: nothing of it is worth running), and a
+step whose action logits come out NaN or infinite from finite weights (an observation that
+overflows them) raises a ``ValueError`` naming the policy, the robots and the value, which the
+evaluator records as a failed step (:func:`swarm_env.evaluation.runner.run_episode`).
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ import torch
 from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.policies import BaseModel
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from swarm_env.evaluation.controller import Controller, Plan, build_settings
@@ -88,11 +95,27 @@ def load_model(model: str | Path | BaseAlgorithm, algorithm: type[BaseAlgorithm]
     if not path.is_file():
         raise ValueError(f"model: file not found: {str(model)!r}")
     try:
-        return algorithm.load(path, device="cpu")
+        loaded = algorithm.load(path, device="cpu")
     except Exception as err:  # noqa: BLE001 - any unreadable archive is a bad argument
         raise ValueError(
             f"model: {str(model)!r} is not a stable-baselines3 {algorithm.__name__} model.zip ({err})"
         ) from None
+    check_finite_weights(loaded, str(model))
+    return loaded
+
+
+def check_finite_weights(model: BaseAlgorithm, label: str) -> None:
+    """Refuse a policy with a NaN or infinite weight: it outputs NaN for every observation.
+
+    Raises:
+        ValueError: naming the model, the first such tensor and its value.
+    """
+    for name, tensor in model.policy.state_dict().items():
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            value = tensor[~torch.isfinite(tensor)].flatten()[0].item()
+            raise ValueError(
+                f"model: {label!r} has a non-finite weight ({value} in {name}); the policy outputs NaN, retrain it"
+            )
 
 
 class PPOController(Controller):
@@ -158,14 +181,47 @@ class PPOController(Controller):
         return {}
 
     def plan(self, poses: np.ndarray) -> Plan:
-        """One motion per robot from the shared policy; cost = sum of squared goal distances, eq. (9)."""
+        """One motion per robot from the shared policy; cost = sum of squared goal distances, eq. (9).
+
+        Raises:
+            ValueError: an observation or the policy's action logits are not finite (naming the
+                policy, the robots and the value).
+        """
         obs = self.observations(poses)
-        with one_torch_thread():
-            actions, _ = self.model.predict(
-                obs, deterministic=self.settings.deterministic, **self.predict_kwargs(poses)
+        bad = np.flatnonzero(~np.isfinite(obs).all(axis=1))
+        if bad.size:
+            value = obs[bad[0]][~np.isfinite(obs[bad[0]])][0]
+            raise ValueError(
+                f"{self.name}: {self.settings.model!r}: the observation of robots {bad.tolist()} is not finite "
+                f"({value}) at poses {np.asarray(poses)[bad[0]].tolist()}"
             )
+        try:
+            with one_torch_thread():
+                actions, _ = self.model.predict(
+                    obs, deterministic=self.settings.deterministic, **self.predict_kwargs(poses)
+                )
+        except ValueError as err:  # torch's check of the distribution: name what it found in words
+            raise self._logits_error(obs) or err from None
         cost = float(np.sum((np.asarray(poses)[:, :2] - self.scenario.goals) ** 2))
         return Plan(np.asarray(actions, dtype=np.int64).reshape(-1, 1), cost, "feasible")
+
+    def _logits_error(self, obs: np.ndarray) -> ValueError | None:
+        """The error for non-finite action logits at ``obs`` (the policy's own layers), or ``None``."""
+        policy = self.model.policy
+        tensor, _ = policy.obs_to_tensor(obs)
+        with one_torch_thread(), torch.no_grad():
+            features = BaseModel.extract_features(policy, tensor, policy.pi_features_extractor)
+            logits = policy.action_net(policy.mlp_extractor.forward_actor(features)).numpy()
+        bad = np.flatnonzero(~np.isfinite(logits).all(axis=1))
+        if not bad.size:
+            return None
+        value = logits[bad[0]][~np.isfinite(logits[bad[0]])][0]
+        weights = all(bool(torch.isfinite(t).all()) for t in policy.state_dict().values() if t.is_floating_point())
+        cause = "from finite weights: they overflow" if weights else "from non-finite weights"
+        return ValueError(
+            f"{self.name}: {self.settings.model!r}: the policy's action logits of robots {bad.tolist()} are not finite "
+            f"({value}) at finite observations, {cause}"
+        )
 
     def probabilities(self, poses: np.ndarray) -> np.ndarray:
         """``(N, M)``: the policy's probability of each motion for each robot (a safety shield's tie-break)."""
