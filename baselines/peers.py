@@ -29,16 +29,15 @@ Ties (within :data:`TIE_M`) go to the spinning motion, the safe one; among other
 to the smallest heading error. A command that does not move (``|v| T`` below the tie) is
 therefore always a spin.
 
-The import of navground is lazy: the package works without it, and building one of these
-controllers without it raises a ``ValueError`` naming the extra ``peers``.
+navground is imported with this module, which the registry imports only when one of these names
+is used: the package works without navground, ``swarm-eval --controller all`` leaves these out
+when it is missing, and naming one of them raises a ``ValueError`` naming the extra ``peers``.
 """
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -48,29 +47,21 @@ from swarm_env.evaluation.controller import Controller, Metric, Plan, build_sett
 from swarm_env.scenario import SAFE_MOTION, Scenario
 from swarm_env.validation import check_number
 
+try:
+    import navground.core as nav
+except ImportError:
+    # A ValueError, as the registry reports a controller that cannot load: the message names the extra.
+    raise ValueError(
+        "navground is not installed; the controllers hl, hrvo, orca and social-force need it: "
+        "pip install -e '.[peers]' (navground==0.7.0)"
+    ) from None
+
 #: Our controller names -> navground's behaviour types.
 BEHAVIOURS = {"orca": "ORCA", "hrvo": "HRVO", "social-force": "SocialForce", "hl": "HL"}
 #: navground behaviours whose ``tau`` is a relaxation time (setting ``relaxation_time``).
 RELAXING = ("HL", "SocialForce")
-#: The navground release these controllers were built and measured with (extra ``peers``).
-NAVGROUND_VERSION = "0.7.0"
 #: Distance (m) below which two candidate positions tie in :func:`snap`.
 TIE_M = 1e-9
-
-
-def navground_core() -> ModuleType:
-    """``navground.core``, imported on first use.
-
-    Raises:
-        ValueError: navground is not installed, naming the extra that installs it.
-    """
-    try:
-        return importlib.import_module("navground.core")
-    except ImportError:
-        raise ValueError(
-            f"navground is not installed; the peer controllers {sorted(BEHAVIOURS)} need it: "
-            f"pip install -e '.[peers]' (navground=={NAVGROUND_VERSION})"
-        ) from None
 
 
 @dataclass(frozen=True)
@@ -117,12 +108,11 @@ class NavgroundTeam:
         settings: the behaviours' settings.
 
     Raises:
-        ValueError: navground missing, or a behaviour type navground does not have.
+        ValueError: a behaviour type navground does not have, or ``relaxation_time`` for one without it.
     """
 
     def __init__(self, behaviour: str, scenario: Scenario, settings: PeerSettings) -> None:
-        self.core = navground_core()
-        if behaviour not in self.core.Behavior.types:
+        if behaviour not in nav.Behavior.types:
             known = sorted(BEHAVIOURS.values())
             raise ValueError(f"behaviour: navground has no {behaviour!r}; expected one of {known}")
         if settings.relaxation_time is not None and behaviour not in RELAXING:
@@ -136,21 +126,21 @@ class NavgroundTeam:
 
     def reset(self) -> None:
         """Fresh behaviours at rest (navground behaviours keep state between commands)."""
-        core, sc, s = self.core, self.scenario, self.settings
+        sc, s = self.scenario, self.settings
         robot = sc.robot
         tolerance = 0.5 * sc.goal_tolerance if s.target_tolerance is None else s.target_tolerance
-        self.obstacles = [core.Disc(c, r) for c, r in zip(sc.obstacle_centers, sc.obstacle_radii, strict=True)]
+        self.obstacles = [nav.Disc(c, r) for c, r in zip(sc.obstacle_centers, sc.obstacle_radii, strict=True)]
         self.behaviours = []
         for goal in sc.goals:
-            b = core.Behavior.make_type(self.behaviour)
-            b.kinematics = core.kinematics.TwoWheelsDifferentialDriveKinematics(
+            b = nav.Behavior.make_type(self.behaviour)
+            b.kinematics = nav.kinematics.TwoWheelsDifferentialDriveKinematics(
                 max_speed=robot.v_max, wheel_axis=robot.wheel_base
             )
             b.radius = robot.radius
             b.horizon = s.sensing_horizon
             b.safety_margin = s.safety_margin
             b.optimal_speed = robot.max_speed if s.optimal_speed is None else s.optimal_speed
-            b.target = core.Target.Point(goal, tolerance)
+            b.target = nav.Target.Point(goal, tolerance)
             if s.relaxation_time is not None:
                 b.set("tau", s.relaxation_time)
             self.behaviours.append(b)
@@ -162,18 +152,18 @@ class NavgroundTeam:
         Args:
             poses: ``(N, 3)`` true poses.
         """
-        core, sc = self.core, self.scenario
+        sc = self.scenario
         velocities = np.zeros((sc.n_robots, 2)) if self.previous is None else (poses[:, :2] - self.previous) / sc.dt
         self.previous = poses[:, :2].copy()
         radius = sc.robot.radius
-        neighbours = [core.Neighbor(poses[i, :2], radius, velocities[i], i) for i in range(sc.n_robots)]
-        relative, shown = core.Frame.relative, np.pi if self.sign < 0 else 0.0
+        neighbours = [nav.Neighbor(poses[i, :2], radius, velocities[i], i) for i in range(sc.n_robots)]
+        relative, shown = nav.Frame.relative, np.pi if self.sign < 0 else 0.0
         out = np.empty((sc.n_robots, 2))
         for i, b in enumerate(self.behaviours):
-            b.pose = core.Pose2(poses[i, :2], float(poses[i, 2]) + shown)
+            b.pose = nav.Pose2(poses[i, :2], float(poses[i, 2]) + shown)
             b.twist = b.actuated_twist
             state = b.environment_state
-            if isinstance(state, core.GeometricState):
+            if isinstance(state, nav.GeometricState):
                 state.neighbors = neighbours[:i] + neighbours[i + 1 :]
                 state.static_obstacles = self.obstacles
             cmd = b.compute_cmd(sc.dt, relative, True)
@@ -220,7 +210,7 @@ class NavgroundController(Controller):
         settings: :class:`PeerSettings` overrides.
 
     Raises:
-        ValueError: navground missing (naming the extra ``peers``) or an invalid setting.
+        ValueError: an invalid setting.
     """
 
     settings_class = PeerSettings

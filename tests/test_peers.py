@@ -1,5 +1,6 @@
 """navground's behaviours as controllers (baselines.peers) and the continuous reference (baselines.peers_continuous)."""
 
+import importlib
 import importlib.util
 import math
 import sys
@@ -7,16 +8,17 @@ import sys
 import numpy as np
 import pytest
 
-from baselines.peers import BEHAVIOURS, PeerSettings, presentation_sign, snap
 from swarm_env.evaluation.registry import make_controller, wrap
 from swarm_env.evaluation.runner import run_episode
 from swarm_env.evaluation.sweep import EpisodeTask, LineWriter, read_lines, run_task
 from swarm_env.scenario import scenario_from_dict
 
-needs_navground = pytest.mark.skipif(
-    importlib.util.find_spec("navground") is None, reason="navground is not installed (pip install -e '.[peers]')"
-)
-PEERS = sorted(BEHAVIOURS)
+HAVE_NAVGROUND = importlib.util.find_spec("navground") is not None
+needs_navground = pytest.mark.skipif(not HAVE_NAVGROUND, reason="navground missing: pip install -e '.[peers]'")
+if HAVE_NAVGROUND:
+    from baselines.peers import BEHAVIOURS, PeerSettings, presentation_sign, snap
+    from baselines.peers_continuous import CONTINUOUS, run_continuous_episode, run_continuous_task
+PEERS = ["hl", "hrvo", "orca", "social-force"]
 
 # The thesis robot's backward arc after one step from the origin, heading 0, eq. (8) by hand:
 # v = -0.17 m/s, omega = -0.2 (1 - 0.7) / 0.105 = -0.571429 rad/s, T = 0.1 s.
@@ -33,6 +35,7 @@ def test_hand_values_of_the_arc():
     assert THRESHOLD == pytest.approx(-0.08497, abs=1e-4)
 
 
+@needs_navground
 @pytest.mark.parametrize(
     ("v", "omega", "motion"),
     [
@@ -59,6 +62,7 @@ def _with_motions(scenario, motions):
     return scenario_from_dict(raw)
 
 
+@needs_navground
 def test_snap_ties_go_to_the_spin(thesis):
     # Two spins, opposite ways: a command that does not move ties in position, and spinning
     # (motion 0) wins whichever way the command turns.
@@ -68,11 +72,13 @@ def test_snap_ties_go_to_the_spin(thesis):
         assert motions.tolist() == [0] and error[0] == 0.0
 
 
+@needs_navground
 def test_presentation_follows_the_fastest_motion(thesis):
     assert presentation_sign(thesis) == -1.0  # the thesis robot's only moving motion runs backwards
     assert presentation_sign(_with_motions(thesis, [[1.0, -1.0], [0.7, 1.0]])) == 1.0
 
 
+@needs_navground
 @pytest.mark.parametrize(
     ("field", "value"),
     [("sensing_horizon", 0.0), ("safety_margin", -0.1), ("optimal_speed", -1.0), ("target_tolerance", 0.0)],
@@ -82,11 +88,12 @@ def test_settings_reject_bad_values_naming_the_field(field, value):
         PeerSettings(**{field: value})
 
 
-def test_missing_navground_names_the_extra(thesis, monkeypatch):
+def test_without_navground_the_module_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "navground", None)
     monkeypatch.setitem(sys.modules, "navground.core", None)
-    with pytest.raises(ValueError, match=r"\.\[peers\]"):
-        make_controller("orca", thesis)
+    monkeypatch.delitem(sys.modules, "baselines.peers", raising=False)
+    with pytest.raises(ValueError, match=r"pip install -e '\.\[peers\]'"):
+        importlib.import_module("baselines.peers")
 
 
 @needs_navground
@@ -99,8 +106,6 @@ def test_relaxation_time_only_where_the_behaviour_has_one(thesis):
 @needs_navground
 @pytest.mark.parametrize("name", PEERS)
 def test_a_lone_robot_reaches_its_goal_snapped_and_continuous(make_scenario, name):
-    from baselines.peers_continuous import run_continuous_episode
-
     scenario = make_scenario([[0.0, 0.0, 0.0]], [[1.0, 0.6]], max_steps=400)
     # No motion covers more than a_1 T = 0.017 m a step: a lower bound on the parked step.
     fastest = math.ceil((math.hypot(1.0, 0.6) - scenario.goal_tolerance) / (0.17 * scenario.dt))
@@ -143,8 +148,6 @@ def test_behind_the_shield_two_robots_head_on_never_collide(make_scenario, name)
 
 @needs_navground
 def test_continuous_lines_live_beside_the_evaluators(tmp_path):
-    from baselines.peers_continuous import CONTINUOUS, run_continuous_task
-
     task = EpisodeTask("orca", "thesis", "thesis", 0, max_steps=30)
     snapped, continuous = run_task(task), run_continuous_task(task)
     assert snapped["key"] != continuous["key"] and continuous["actuation"] == CONTINUOUS

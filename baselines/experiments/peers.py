@@ -34,6 +34,7 @@ import os
 import sys
 import time
 from dataclasses import dataclass, field
+from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
@@ -165,7 +166,7 @@ def run(
             t0 = time.perf_counter()
             ran = run_condition(condition, controllers, actuations, out, max_steps, False if quiet else None)
             entry["conditions"][condition.key] = {"episodes_run": ran, "seconds": round(time.perf_counter() - t0, 1)}
-        entry.update(seconds=round(time.perf_counter() - started, 1), workers=1)
+        entry.update(seconds=round(time.perf_counter() - started, 1), workers=1, navground=version("navground"))
         entry["load"] = [round(load, 2), round(os.getloadavg()[0], 2)]
         with (out / "runs.jsonl").open("a") as handle:
             handle.write(json.dumps(entry) + "\n")
