@@ -1,4 +1,4 @@
-"""``swarm-train``: PPO (stable-baselines3) or MaskablePPO (sb3-contrib) with one policy shared by all robots.
+"""``swarm-train``: PPO (stable-baselines3), MaskablePPO (sb3-contrib) or DAgger, one policy shared by all robots.
 
 Read top to bottom, CleanRL style: the settings dataclass (its fields are the flags, their
 docstrings the help, :mod:`swarm_env.evaluation.flags`), the pieces of a run (adapter, model,
@@ -21,6 +21,13 @@ puts :class:`train.safety.ShieldedVecEnv` on the adapter, so the executed motion
 shielded one (what the rollout buffer then stores: :mod:`train.safety`); the training-time
 evaluation runs behind the shield too. ``--disturbance``, ``--distribution`` and
 ``--magnitude`` train (and evaluate) under the seed's disturbances.
+
+``--algo dagger`` imitates a registered controller (``--expert``) on the curriculum of
+:mod:`train.curriculum` (:mod:`train.dagger`); its ``DIR/model.zip`` is a MaskablePPO model, and
+``--init DIR/model.zip`` starts ``ppo`` or ``maskable-ppo`` from its policy network::
+
+    swarm-train --algo dagger --expert nominal --timesteps 300000 --curriculum-mix 0.2 --out runs/dagger
+    swarm-train --algo maskable-ppo --init runs/dagger/model.zip --curriculum random --out runs/fine
 
 Timesteps are robot-steps: one step of a copy of ``N`` robots counts ``N`` (SB3 counts
 sub-environment steps, and every robot is one sub-environment, :mod:`train.adapter`).
@@ -45,6 +52,7 @@ from swarm_env.evaluation.flags import add_dataclass_arguments, dataclass_from_a
 from swarm_env.noise import distribution_names
 from swarm_env.scenario import Scenario, load_scenario
 from swarm_env.validation import check_choice, check_int, check_number
+from train.curriculum import DISTURBANCES
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -55,7 +63,7 @@ if TYPE_CHECKING:
     from train.monitoring import SharedEvaluation
     from train.policy import PPOController
 
-Algorithm = Literal["ppo", "maskable-ppo"]
+Algorithm = Literal["ppo", "maskable-ppo", "dagger"]
 Curriculum = Literal["none", "random"]
 ALGORITHMS: tuple[str, ...] = typing.get_args(Algorithm)
 CURRICULA: tuple[str, ...] = typing.get_args(Curriculum)
@@ -72,7 +80,7 @@ class TrainSettings:
     out: str
     """output directory: model.zip, settings.json, learning_curve.png, tb/ logs, checkpoints/"""
     algo: Algorithm = "ppo"
-    """RL algorithm: ppo (stable-baselines3) or maskable-ppo (sb3-contrib, on the env's action masks)"""
+    """ppo (stable-baselines3), maskable-ppo (sb3-contrib, on the env's action masks) or dagger (imitating --expert)"""
     scenario: str = "thesis"
     """training and evaluation scenario: built-in name, TOML path or random:..."""
     timesteps: int = 2_000_000
@@ -89,6 +97,20 @@ class TrainSettings:
     """curriculum: side of the random arena (m)"""
     curriculum_mix: float = 0.0
     """curriculum: probability that a copy draws --scenario instead of a random one"""
+    curriculum_robots: tuple[int, ...] = (3,)
+    """dagger's curriculum: team sizes N drawn per episode (--scenario is mixed in for its N only)"""
+    curriculum_disturbances: tuple[str, ...] = ("none",)
+    """dagger's curriculum: disturbances drawn per episode (train.curriculum.DISTURBANCES)"""
+    expert: str | None = None
+    """dagger: the registered controller that labels the states; unset: nominal, stochastic under disturbance"""
+    dagger_rounds: int = 4
+    """dagger: rounds after behaviour cloning; --timesteps is split evenly over all rounds"""
+    dagger_beta: float = 0.5
+    """dagger: probability of executing the expert's motion in round 1, beta**r in round r"""
+    dagger_epochs: int = 4
+    """dagger: passes over all labels so far after each round"""
+    init: str | None = None
+    """start from the policy network of this model.zip: a dagger run's seeds ppo or maskable-ppo"""
     disturbance: str | None = None
     """override the disturbance kind (none, multiplicative, additive, ...) in training and evaluation;
     unset: the scenario's"""
@@ -154,20 +176,29 @@ class TrainSettings:
             check_choice("distribution", self.distribution, distribution_names())
         if not self.out:
             raise ValueError("out: an output directory is required, got ''")
-        for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "eval_episodes"):
+        for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "eval_episodes", "dagger_epochs"):
             check_int(name, getattr(self, name), 1)
-        for name in ("eval_every", "checkpoint_every", "seed", "curriculum_max_obstacles", "eval_random"):
+        counts = ("eval_every", "checkpoint_every", "seed", "curriculum_max_obstacles", "eval_random", "dagger_rounds")
+        for name in counts:
             check_int(name, getattr(self, name), 0)
         for name in ("train_max_steps", "eval_max_steps"):
             if getattr(self, name) is not None:
                 check_int(name, getattr(self, name), 1)
         for name in ("curriculum_arena", "learning_rate", "clip_range", "max_grad_norm"):
             check_number(name, getattr(self, name), positive=True)
-        for name in ("curriculum_mix", "gamma", "gae_lambda"):
+        for name in ("curriculum_mix", "gamma", "gae_lambda", "dagger_beta"):
             if not 0.0 <= check_number(name, getattr(self, name)) <= 1.0:
                 raise ValueError(f"{name}: expected a number in [0, 1], got {getattr(self, name)!r}")
         if not all(part.strip().isdigit() and int(part) > 0 for part in self.net_arch.split(",")):
             raise ValueError(f"net_arch: expected comma-separated positive sizes, got {self.net_arch!r}")
+        for n in self.curriculum_robots:
+            check_int("curriculum_robots", n, 1)
+        for name in self.curriculum_disturbances:
+            check_choice("curriculum_disturbances", name, tuple(DISTURBANCES), "disturbance")
+        if self.expert is not None and self.algo != "dagger":
+            raise ValueError(f"expert: only --algo dagger has an expert, got --algo {self.algo}")
+        if self.algo == "dagger" and self.shield:
+            raise ValueError("shield: dagger trains on the action masks; --shield is for ppo / maskable-ppo")
 
     @property
     def hidden(self) -> list[int]:
@@ -179,7 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The flags of :class:`TrainSettings` (:func:`swarm_env.evaluation.flags.add_dataclass_arguments`)."""
     parser = argparse.ArgumentParser(
         prog="swarm-train",
-        description="PPO (stable-baselines3) or MaskablePPO (sb3-contrib) with one policy shared by all robots.",
+        description="PPO, MaskablePPO or DAgger with one policy shared by all robots.",
     )
     add_dataclass_arguments(parser, TrainSettings)
     return parser
@@ -213,7 +244,7 @@ def make_env(args: TrainSettings, scenario: Scenario) -> tuple[ParkingVecEnv, Ve
     overrides: dict[str, Any] = disturbance_overrides(args)
     if args.train_max_steps is not None:
         overrides["max_steps"] = args.train_max_steps
-    if args.algo == "maskable-ppo" or args.shield:
+    if args.algo in ("maskable-ppo", "dagger") or args.shield:
         overrides["action_mask"] = True
     source: Scenario | RandomScenarios = scenario
     if args.curriculum == "random":
@@ -229,8 +260,8 @@ def make_env(args: TrainSettings, scenario: Scenario) -> tuple[ParkingVecEnv, Ve
 
 
 def algorithm_class(algo: str) -> type[BaseAlgorithm]:
-    """The SB3 class of ``--algo`` (sb3-contrib's MaskablePPO for ``maskable-ppo``)."""
-    if algo == "maskable-ppo":
+    """The SB3 class of ``--algo`` (sb3-contrib's MaskablePPO for ``maskable-ppo`` and ``dagger``)."""
+    if algo in ("maskable-ppo", "dagger"):
         from sb3_contrib import MaskablePPO
 
         return MaskablePPO
@@ -274,6 +305,10 @@ def make_model(args: TrainSettings, adapter: ParkingVecEnv, stepped: VecEnv, out
     )
     # The observation layout the policy was trained on travels inside model.zip.
     model.swarm_task = adapter.task_settings_dict()
+    if args.init is not None:
+        from train.dagger import load_policy_weights
+
+        load_policy_weights(model, args.init)
     return model, env
 
 
@@ -286,7 +321,7 @@ def controller_class(algo: str) -> type[PPOController]:
     """The evaluator's controller for models of ``--algo``."""
     from train.policy import MaskablePPOController, PPOController
 
-    return MaskablePPOController if algo == "maskable-ppo" else PPOController
+    return MaskablePPOController if algo in ("maskable-ppo", "dagger") else PPOController
 
 
 def make_callbacks(
@@ -323,7 +358,7 @@ def make_callbacks(
     return callbacks, evaluation
 
 
-def _output_dir(out: str) -> tuple[Path, Path | None]:
+def output_dir(out: str) -> tuple[Path, Path | None]:
     """``out`` as a directory, created if needed; and the topmost folder this call created (or ``None``).
 
     Raises:
@@ -362,7 +397,7 @@ def train(args: TrainSettings) -> dict[str, Any]:
     adapter, stepped = make_env(args, scenario)
     model, env = make_model(args, adapter, stepped, Path(args.out))
     callbacks, evaluation = make_callbacks(args, scenario, adapter, Path(args.out))
-    out, created = _output_dir(args.out)
+    out, created = output_dir(args.out)
     start = time.perf_counter()
     try:
         model.learn(
@@ -410,7 +445,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = dataclass_from_args(TrainSettings, ns)
         _set_one_torch_thread()
-        record = train(args)
+        if args.algo == "dagger":
+            from train.dagger import train_dagger
+
+            record = train_dagger(args)
+        else:
+            record = train(args)
     except ModuleNotFoundError as err:
         package = (err.name or "").partition(".")[0]
         if package not in RL_MODULES:
@@ -420,6 +460,12 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"swarm-train: error: {err}", file=sys.stderr)
         return 2
+    if args.algo == "dagger":
+        print(
+            f"swarm-train: dagger: {record['timesteps_done']} robot-steps, {record['expert_calls']} expert calls in "
+            f"{record['wall_time_s']} s; model in {Path(args.out) / 'model.zip'} (maskable-ppo:PATH)"
+        )
+        return 0
     final = record["final_evaluation"]
     print(
         f"swarm-train: {record['timesteps_done']} robot-steps in {record['wall_time_s']} s "
