@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -11,8 +12,9 @@ import numpy as np
 from baselines.mpc import NominalMPC, RobustMPC, StochasticMPC, SwitchingMPC
 from baselines.problem import MAX_SEQUENCES, SwitchingProblem
 from baselines.settings import StochasticSettings
+from baselines.standoff import StallDetector, solve_jointly, standoff_group
 from swarm_env.dynamics import step
-from swarm_env.evaluation.controller import SAFE_MOTION, Controller, Plan, build_settings
+from swarm_env.evaluation.controller import SAFE_MOTION, Controller, Metric, Plan, build_settings
 from swarm_env.scenario import Scenario
 from swarm_env.validation import check_choice, check_int, check_number
 
@@ -22,6 +24,8 @@ ROUNDS = ("sequential", "jacobi")
 #: Chunk sizes of a robot's cost-sorted candidates checked against its neighbours, the last one
 #: large enough for the whole table.
 _CHUNKS = (8, 64, MAX_SEQUENCES)
+#: Default :attr:`DistributedSettings.stall_steps` (see its justification in the module's measurements).
+STALL_STEPS = 100
 
 
 @dataclass(frozen=True)
@@ -40,8 +44,19 @@ class DistributedSettings(StochasticSettings):
     """D_M of the robust strategy: None from the scenario's disturbance; a number is the bound of the most displaced
     motion, spread as the disturbance kind says."""
 
+    stall_steps: int = STALL_STEPS
+    """``K``: a robot not parked whose distance to its goal has not decreased for this many steps is stalled, and
+    the standoff it is in (it and its neighbours) is solved jointly; 0: never (the protocol alone)."""
+    stall_tolerance: float = 1e-4
+    """Progress is a distance to the goal below the best one so far by more than this (m)."""
+    joint_steps: int = 20
+    """Steps a standoff's robots are solved jointly once it is detected."""
+
     def __post_init__(self) -> None:
         super().__post_init__()
+        check_int("stall_steps", self.stall_steps, 0)
+        check_number("stall_tolerance", self.stall_tolerance)
+        check_int("joint_steps", self.joint_steps, 1)
         check_choice("strategy", self.strategy, tuple(STRATEGIES))
         check_choice("rounds", self.rounds, ROUNDS)
         if self.communication_radius is not None:
@@ -114,6 +129,8 @@ class DistributedMPC(Controller):
         contact = 2 * (problem.reach + step_reach) + problem.pair_rho / problem.cos_half + float(problem.pair_max.max())
         radius = self.settings.communication_radius
         self.communication_radius = contact if radius is None else radius
+        steps = self.settings.stall_steps
+        self.detector = StallDetector(steps, self.settings.stall_tolerance) if steps else None
         self.reset()
 
     def _strategy(self, settings: DistributedSettings) -> SwitchingMPC:
@@ -139,6 +156,9 @@ class DistributedMPC(Controller):
         self._plans = np.full((n, horizon), SAFE_MOTION, dtype=np.int64)  # latest communicated sequences
         self._best_distance = np.full(n, np.inf)
         self._waiting = np.zeros(n, dtype=np.int64)
+        self._joint_left = np.zeros(n, dtype=np.int64)  # steps each robot is still solved jointly
+        if self.detector is not None:
+            self.detector.reset(n)
 
     def _priority(self, poses: np.ndarray) -> np.ndarray:
         """Robots in solving order: longest without progress first (deadlock breaking), then by index."""
@@ -159,6 +179,7 @@ class DistributedMPC(Controller):
 
     def plan(self, poses: np.ndarray) -> Plan:
         """One step of the protocol; ``info`` holds the rounds' re-solves and the robots spun by the last check."""
+        start = time.perf_counter()
         poses = np.asarray(poses, dtype=np.float64)
         problem = self.problem
         positions = problem.predict(poses)  # (N, S, N_p, 2)
@@ -172,20 +193,51 @@ class DistributedMPC(Controller):
         neighbours = [np.flatnonzero(row) for row in near]
         order = self._priority(poses)
         choice = np.zeros(len(poses), dtype=np.int64)
+        group, detected = self._standoff(poses, near)
+        status, rounds_order = "feasible", order
+        if len(group):
+            # The group goes first, as one robot: its joint plan keeps the neighbours' shifted plans,
+            # and every other robot then solves against it in the rounds below.
+            ingroup = np.zeros(len(poses), dtype=bool)
+            ingroup[group] = True
+            fixed = np.flatnonzero(near[group].any(axis=0) & ~ingroup)
+            deadline = start + self.settings.time_limit
+            solution = solve_jointly(
+                problem,
+                group,
+                positions,
+                costs,
+                feasible,
+                plans[fixed],
+                plan_positions[fixed],
+                deadline,
+                self.settings.node_limit,
+            )
+            if solution.choice is None:
+                group = group[:0]  # no joint plan within the budget: this step is the protocol's alone
+            else:
+                choice[group] = solution.choice
+                plans[group], plan_positions[group] = (
+                    problem.sequences[solution.choice],
+                    positions[group, solution.choice],
+                )
+                rounds_order = order[~ingroup[order]]
+                if solution.status != "optimal":
+                    status = solution.status  # "node_limit" or "time_limit": the best joint plan found
 
         def solve(i: int) -> int:
             return self._solve_one(i, neighbours[i], positions, costs, feasible, plans, plan_positions)
 
         resolved = 0
         if self.settings.rounds == "sequential":
-            for i in order.tolist():
+            for i in rounds_order.tolist():
                 choice[i] = solve(i)
                 plans[i], plan_positions[i] = problem.sequences[choice[i]], positions[i, choice[i]]
         else:
-            for i in order.tolist():
-                choice[i] = solve(i)  # every robot sees last step's shifted plans only
+            for i in rounds_order.tolist():
+                choice[i] = solve(i)  # every robot sees last step's shifted plans only (and a standoff's joint plan)
             plans, plan_positions = problem.sequences[choice], positions[np.arange(len(poses)), choice]
-            for i in order.tolist():
+            for i in rounds_order.tolist():
                 if not self._consistent(i, neighbours[i], plans, plan_positions):
                     choice[i] = solve(i)
                     plans[i], plan_positions[i] = problem.sequences[choice[i]], positions[i, choice[i]]
@@ -193,7 +245,29 @@ class DistributedMPC(Controller):
         spun = self._spin_unsafe(poses, plans, plan_positions, feasible, choice, neighbours)
         self._plans = plans
         cost = float(costs[np.arange(len(poses)), choice].sum())
-        return Plan(plans.copy(), cost, "feasible", info={"resolved": resolved, "spun": spun, "order": order})
+        info: dict[str, Any] = {"resolved": resolved, "spun": spun, "order": order, "standoff": group.tolist()}
+        if self.detector is not None:
+            info["metrics"] = {
+                "standoffs": Metric(detected, "sum", None),
+                "standoff_steps": Metric(int(len(group) > 0), "sum", None),
+                "standoff_robots_max": Metric(len(group), "max", None),
+            }
+        return Plan(plans.copy(), cost, status, info=info)
+
+    def _standoff(self, poses: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, int]:
+        """The robots solved jointly this step (those of the standoffs detected within ``joint_steps``), and
+        whether a standoff was detected now."""
+        if self.detector is None:
+            return np.zeros(0, dtype=np.int64), 0
+        distance = np.linalg.norm(poses[:, :2] - self.scenario.goals, axis=-1)
+        stalled = self.detector.update(distance, distance <= self.scenario.goal_tolerance)
+        new = standoff_group(stalled & (self._joint_left == 0), near)
+        self._joint_left[new] = self.settings.joint_steps
+        group = np.flatnonzero(self._joint_left > 0)
+        self._joint_left[group] -= 1
+        # Once its joint steps are over a robot counts afresh: K more steps without progress detect it again.
+        self.detector.forgive(group[self._joint_left[group] == 0], distance)
+        return group, int(len(new) > 0)
 
     def _solve_one(
         self,

@@ -1,0 +1,129 @@
+"""Standoffs of the distributed MPC: who is stuck (:class:`StallDetector`), the way out (:func:`solve_jointly`).
+
+A standoff is a Nash point of the per-robot problems: given the others' plans each robot's best
+sequence makes no progress, although a joint plan of the robots concerned would. Priority
+reordering cannot leave it (each robot's answer to the others' plans is the same in any order),
+so the robots in it are solved as one problem by the exact engine
+(:func:`baselines.search.solve`), the robots around them held to their plans.
+
+1. **Detection.** A robot is *stalled* once its distance to its goal has not fallen by more
+   than ``tolerance`` below its distance at its last progress for ``steps`` steps while not
+   parked (:class:`StallDetector`): slow but steady progress is progress, back and forth is not.
+2. **The group.** The stalled robots that have a neighbour, and those neighbours
+   (:func:`standoff_group`): a stalled robot alone is a local minimum of its own problem, which
+   solving it "jointly" with nobody leaves as it is.
+3. **The joint sub-problem.** The group's sequences are filtered by the pair constraints (10)
+   (tightened as the strategy says) against the neighbours' plans, then the group's joint
+   optimum under its own pair constraints and the obstacle constraints is the exact engine's
+   (:func:`solve_jointly`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from baselines.problem import SwitchingProblem
+from baselines.search import Solution, solve
+from swarm_env.validation import check_int, check_number
+
+
+class StallDetector:
+    """Steps since each robot last made progress towards its goal, counted only while it is not parked.
+
+    Progress is a distance to the goal more than ``tolerance`` below the distance at the robot's
+    last progress (its *reference*); a parked robot has none (it starts afresh once pushed out).
+
+    Args:
+        steps: ``K``, the steps without progress after which a robot is stalled (>= 1).
+        tolerance: the least decrease of the distance that counts as progress (m).
+
+    Attributes:
+        waiting: ``(N,)`` steps since each robot's last progress (0 while parked).
+        reference: ``(N,)`` each robot's distance at its last progress (``inf`` while parked).
+    """
+
+    def __init__(self, steps: int, tolerance: float) -> None:
+        self.steps = check_int("stall_steps", steps, 1)
+        self.tolerance = check_number("stall_tolerance", tolerance)
+        self.waiting = np.zeros(0, dtype=np.int64)
+        self.reference = np.zeros(0)
+
+    def reset(self, n_robots: int) -> None:
+        """Forget everything: ``n_robots`` robots, none stalled."""
+        self.waiting = np.zeros(n_robots, dtype=np.int64)
+        self.reference = np.full(n_robots, np.inf)
+
+    def update(self, distance: np.ndarray, parked: np.ndarray) -> np.ndarray:
+        """Count one step at goal distances ``distance`` ``(N,)``; ``(N,)`` whether each robot is stalled."""
+        progressed = distance < self.reference - self.tolerance
+        self.waiting = np.where(progressed | parked, 0, self.waiting + 1)
+        self.reference = np.where(parked, np.inf, np.where(progressed, distance, self.reference))
+        return self.waiting >= self.steps
+
+    def forgive(self, robots: np.ndarray, distance: np.ndarray) -> None:
+        """Start counting ``robots`` afresh from their current ``distance`` (``(N,)``), as if they had progressed."""
+        self.waiting[robots] = 0
+        self.reference[robots] = distance[robots]
+
+
+def standoff_group(stalled: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """The robots of the standoffs: stalled robots with a neighbour, and their neighbours.
+
+    Args:
+        stalled: ``(N,)`` booleans.
+        near: ``(N, N)`` symmetric neighbourhood (within the communication radius), ``False`` on the diagonal.
+
+    Returns:
+        ``(G,)`` robot indices, increasing (empty when no stalled robot has a neighbour).
+    """
+    engaged = stalled & near.any(axis=1)
+    return np.flatnonzero(engaged | near[engaged].any(axis=0))
+
+
+def solve_jointly(
+    problem: SwitchingProblem,
+    group: np.ndarray,
+    positions: np.ndarray,
+    costs: np.ndarray,
+    feasible: np.ndarray,
+    fixed_plans: np.ndarray,
+    fixed_positions: np.ndarray,
+    deadline: float,
+    node_limit: float = math.inf,
+) -> Solution:
+    """The group's joint optimum with the other robots' plans as constraints.
+
+    Every constraint of the per-robot problems holds: the obstacle constraints (``feasible``,
+    tightened by the strategy's margin), the pair constraints (10) between members and against
+    every fixed plan, tightened by the strategy's pair margin of the two uncertainties.
+
+    Args:
+        problem: the per-robot switching problem (sequence table, uncertainty, margins).
+        group: ``(G,)`` the robots solved jointly.
+        positions, costs, feasible: the step's ``(N, S, N_p, 2)``, ``(N, S)``, ``(N, S)`` tables of every robot.
+        fixed_plans: ``(J, N_p)`` switching sequences of the robots held fixed (the group's neighbours).
+        fixed_positions: ``(J, N_p, 2)`` their predicted positions.
+        deadline: ``time.perf_counter`` seconds: the wall-clock guard of the search.
+        node_limit: branch-and-bound nodes the search may spend.
+
+    Returns:
+        The engine's :class:`~baselines.search.Solution` over the group: ``choice`` ``(G,)``
+        rows of ``problem.sequences`` (``None`` without a plan, with the reason).
+    """
+    allowed = feasible[group].copy()  # (G, S)
+    unc = problem.propagation.propagate(fixed_plans) if len(fixed_plans) else None  # (J, N_p)
+    # One (member, fixed robot) pair at a time: each check is (S, N_p, n), small for any table.
+    for g, robot in enumerate(group.tolist()):
+        for j in range(len(fixed_plans)):
+            allowed[g] &= problem.pair_feasible(positions[robot], problem.uncertainty, fixed_positions[j], unc[j])
+    return solve(
+        problem,
+        positions[group],
+        costs[group],
+        allowed,
+        deadline,
+        node_limit=node_limit,
+        infeasible_reason="no sequence keeps the neighbours' plans",
+    )
