@@ -1,4 +1,19 @@
-"""Distributed switching MPC after Farina, Perizzato, Scattolini 2015 (the seed's ref. [3]), SPEC section 12."""
+"""Distributed switching MPC after Farina, Perizzato, Scattolini 2015 (the seed's ref. [3]), SPEC section 12.
+
+:class:`DistributedMPC`: one small problem per robot against its neighbours' plans, and a joint
+sub-problem of the exact engine for the robots of a standoff (:mod:`baselines.standoff`).
+
+Safety, the row of the table on the safety page (no collision, by the last check described
+under *Guarantees*; the joint sub-problem keeps the same constraints and passes the same check):
+
+| | no disturbance | bounded multiplicative | bounded additive | Gaussian, multiplicative | Gaussian, additive |
+|---|---|---|---|---|---|
+| ``distributed``, robust strategy | holds | holds | not guaranteed | holds within 3 sigma | not guaranteed |
+
+Under additive noise spinning drifts, so a spinning robot is displaced and the last check's
+argument fails: ``swarm-eval --controller distributed --strategy robust --scenario thesis crowd
+--disturbance additive --magnitude 0.2 --seeds 0..4 --workers 1`` collides in 1/5 crowd episodes.
+"""
 
 from __future__ import annotations
 
@@ -12,7 +27,7 @@ import numpy as np
 from baselines.mpc import NominalMPC, RobustMPC, StochasticMPC, SwitchingMPC
 from baselines.problem import MAX_SEQUENCES, SwitchingProblem
 from baselines.settings import StochasticSettings
-from baselines.standoff import StallDetector, solve_jointly, standoff_group
+from baselines.standoff import Standoffs, solve_jointly
 from swarm_env.dynamics import step
 from swarm_env.evaluation.controller import SAFE_MOTION, Controller, Metric, Plan, build_settings
 from swarm_env.scenario import Scenario
@@ -86,23 +101,55 @@ class DistributedMPC(Controller):
     neighbour's new plan re-solves against the current plans, in priority order; each re-solve
     removes that robot's conflicts without creating others, so the repair ends.
 
-    **Deadlocks.** Avoided: the shifted plan with its spinning tail is a feasible plan for the
-    robot (recursive feasibility, below), so robots keep moving plans instead of freezing.
-    Broken: the priority order ages: robots that have not come closer to their goal for the
-    longest solve first, so a robot kept waiting gets the space, and those that blocked it
-    plan around it. Optional: the geodesic terminal cost (``terminal_cost``) of the engine
-    removes the local minima at obstacles. Livelocks (robots yielding in turn) are not
-    excluded: the evaluator's time-outs count them.
+    **Standoffs.** The shifted plan with its spinning tail is a feasible plan for each robot
+    (recursive feasibility, below), so robots never freeze for want of a plan; and the priority
+    order ages (robots that have not come closer to their goal for the longest solve first), so
+    a robot kept waiting gets the space. Neither leaves a *standoff*: robots blocking each other
+    where, given the others' plans, each robot's best sequence is to spin, in any order (two
+    robots 1 cm apart beside an obstacle in ``random:N=24,obstacles=6,seed=2`` from step 199 to
+    1,500 without it). So a robot not parked whose distance to its goal has not fallen by more
+    than ``stall_tolerance`` for ``stall_steps`` steps (``K``), and which has a neighbour, is in
+    a standoff; it and its neighbours are solved **jointly** by the exact engine
+    (:func:`baselines.standoff.solve_jointly`, the branch-and-bound of
+    :func:`baselines.search.solve`) for ``joint_steps`` steps, first in the step, against the
+    other neighbours' shifted plans; every other robot then solves against the joint plan in
+    the rounds. The joint problem is each robot's problem summed: the same stage costs, the same
+    (tightened) obstacle and pair constraints among the group and against the fixed plans; the
+    search spends at most ``node_limit`` nodes and stops at the ``time_limit`` guard (the
+    per-robot problems are one vectorised argmin each, with nothing to bound); a search ended
+    by a budget returns the best plan found (its all-spin incumbent at worst) and names the
+    step's status, one without a plan leaves the step to the protocol alone. The default ``K``
+    is measured on layouts of its own (``python -m baselines.experiments.deadlock``,
+    results/distributed): on generated layouts of 24 robots every robot of a parked episode had
+    gone at most 26 steps without progress in most layouts and up to 610 in a few, a deadlock
+    never ends. ``stall_steps = 0`` is the protocol alone, step for step; without a standoff the
+    detector changes nothing either. Episode records count ``standoffs`` (detections),
+    ``standoff_steps`` (steps with a joint sub-problem) and ``standoff_robots_max``.
+
+    **Where it still fails.** Progress is not guaranteed. The joint problem sees ``N_p`` steps:
+    where its optimum over the horizon is itself to wait (a standoff wider than the group, a
+    passage that opens only after more than ``N_p`` steps), the group waits, and after
+    ``joint_steps`` steps the protocol resumes and can return to the same standoff (a livelock,
+    detected again ``K`` steps later). Under the robust strategy's tightening a group in a tight
+    standoff may have no feasible plan but spinning, jointly too: the two robots above, started
+    where they stand, stay there under bounded multiplicative noise 0.4 with any ``K``
+    (``tests/test_distributed.py::test_a_tight_standoff_under_the_robust_tightening_stays_a_standoff``);
+    the centralised robust MPC has the same constraints. A robot stalled alone (a local minimum
+    of its own cost behind an obstacle) has no standoff to solve; the geodesic terminal cost
+    (``terminal_cost``) removes those minima. The evaluator's time-outs count what remains.
 
     **Guarantees.** (i) *No collision, ever*, under no or bounded multiplicative disturbance
     with the robust strategy, when the robots start outside each other's polytopes and the
     communication radius is the default: after the rounds, a last check spins every robot whose
     next position breaks an obstacle or pair constraint against the others' next positions, to a
     fixpoint; spinning robots are never displaced and every moving robot keeps every (tightened)
-    constraint at the next step. (ii) *Recursive feasibility* of each robot's problem in
-    sequential rounds without disturbance: shifted plans are jointly feasible, so each robot's
-    shifted plan is a candidate. (iii) No optimality: the joint plan is a Nash-like point of the
-    priority order, not the centralised optimum; no guarantee of reaching the goals.
+    constraint at the next step. The check runs after the joint sub-problem too, and does not
+    depend on how the plans were found. (ii) *Recursive feasibility* of each robot's problem in
+    sequential rounds without disturbance and with ``blocking = 1``: shifted plans are jointly
+    feasible, so each robot's shifted plan is a candidate, and the group's shifted plans are a
+    feasible point of the joint sub-problem. (iii) No optimality: the joint plan is a Nash-like
+    point of the priority order (a standoff's group: the joint optimum of the group, given the
+    others' plans), not the centralised optimum; no guarantee of reaching the goals.
 
     Args:
         scenario: a :class:`Scenario`, a built-in name or a path.
@@ -111,6 +158,7 @@ class DistributedMPC(Controller):
     Attributes:
         problem: each robot's switching problem (the chosen strategy's), solved one robot at a time.
         communication_radius: robots farther apart ignore each other (m).
+        standoffs: the standoff detector and its joint phases (``None`` with ``stall_steps = 0``).
     """
 
     name = "distributed"
@@ -130,7 +178,17 @@ class DistributedMPC(Controller):
         radius = self.settings.communication_radius
         self.communication_radius = contact if radius is None else radius
         steps = self.settings.stall_steps
-        self.detector = StallDetector(steps, self.settings.stall_tolerance) if steps else None
+        self.standoffs = (
+            Standoffs(
+                self.scenario.goals,
+                self.scenario.goal_tolerance,
+                steps,
+                self.settings.stall_tolerance,
+                self.settings.joint_steps,
+            )
+            if steps
+            else None
+        )
         self.reset()
 
     def _strategy(self, settings: DistributedSettings) -> SwitchingMPC:
@@ -156,9 +214,8 @@ class DistributedMPC(Controller):
         self._plans = np.full((n, horizon), SAFE_MOTION, dtype=np.int64)  # latest communicated sequences
         self._best_distance = np.full(n, np.inf)
         self._waiting = np.zeros(n, dtype=np.int64)
-        self._joint_left = np.zeros(n, dtype=np.int64)  # steps each robot is still solved jointly
-        if self.detector is not None:
-            self.detector.reset(n)
+        if self.standoffs is not None:
+            self.standoffs.reset()
 
     def _priority(self, poses: np.ndarray) -> np.ndarray:
         """Robots in solving order: longest without progress first (deadlock breaking), then by index."""
@@ -178,7 +235,14 @@ class DistributedMPC(Controller):
         return out
 
     def plan(self, poses: np.ndarray) -> Plan:
-        """One step of the protocol; ``info`` holds the rounds' re-solves and the robots spun by the last check."""
+        """One step of the protocol.
+
+        Returns:
+            :class:`Plan` with status ``"feasible"`` (``"node_limit"`` or ``"time_limit"`` when that budget
+            ended the joint sub-problem's search); ``info`` holds the rounds' re-solves (``resolved``), the
+            robots spun by the last check (``spun``), the priority ``order``, the robots solved jointly
+            (``standoff``) and, with standoffs detected (``stall_steps > 0``), the ``metrics`` of the episode record.
+        """
         start = time.perf_counter()
         poses = np.asarray(poses, dtype=np.float64)
         problem = self.problem
@@ -193,7 +257,7 @@ class DistributedMPC(Controller):
         neighbours = [np.flatnonzero(row) for row in near]
         order = self._priority(poses)
         choice = np.zeros(len(poses), dtype=np.int64)
-        group, detected = self._standoff(poses, near)
+        group, detected = self.standoffs.step(poses[:, :2], near) if self.standoffs else (np.zeros(0, int), False)
         status, rounds_order = "feasible", order
         if len(group):
             # The group goes first, as one robot: its joint plan keeps the neighbours' shifted plans,
@@ -246,28 +310,13 @@ class DistributedMPC(Controller):
         self._plans = plans
         cost = float(costs[np.arange(len(poses)), choice].sum())
         info: dict[str, Any] = {"resolved": resolved, "spun": spun, "order": order, "standoff": group.tolist()}
-        if self.detector is not None:
+        if self.standoffs is not None:
             info["metrics"] = {
-                "standoffs": Metric(detected, "sum", None),
+                "standoffs": Metric(int(detected), "sum", None),
                 "standoff_steps": Metric(int(len(group) > 0), "sum", None),
                 "standoff_robots_max": Metric(len(group), "max", None),
             }
         return Plan(plans.copy(), cost, status, info=info)
-
-    def _standoff(self, poses: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, int]:
-        """The robots solved jointly this step (those of the standoffs detected within ``joint_steps``), and
-        whether a standoff was detected now."""
-        if self.detector is None:
-            return np.zeros(0, dtype=np.int64), 0
-        distance = np.linalg.norm(poses[:, :2] - self.scenario.goals, axis=-1)
-        stalled = self.detector.update(distance, distance <= self.scenario.goal_tolerance)
-        new = standoff_group(stalled & (self._joint_left == 0), near)
-        self._joint_left[new] = self.settings.joint_steps
-        group = np.flatnonzero(self._joint_left > 0)
-        self._joint_left[group] -= 1
-        # Once its joint steps are over a robot counts afresh: K more steps without progress detect it again.
-        self.detector.forgive(group[self._joint_left[group] == 0], distance)
-        return group, int(len(new) > 0)
 
     def _solve_one(
         self,

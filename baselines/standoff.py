@@ -68,6 +68,51 @@ class StallDetector:
         self.reference[robots] = distance[robots]
 
 
+class Standoffs:
+    """The robots solved jointly at each step: those of every standoff detected within the last ``joint_steps``.
+
+    Args:
+        goals: ``(N, 2)`` the robots' goals.
+        goal_tolerance: a robot within this distance of its goal is parked (m).
+        stall_steps: ``K`` of the :class:`StallDetector`.
+        tolerance: its least progress (m).
+        joint_steps: steps a detected standoff's robots stay in the joint sub-problem.
+
+    Attributes:
+        detector: the :class:`StallDetector`.
+        remaining: ``(N,)`` steps each robot is still solved jointly.
+    """
+
+    def __init__(
+        self, goals: np.ndarray, goal_tolerance: float, stall_steps: int, tolerance: float, joint_steps: int
+    ) -> None:
+        self.goals, self.goal_tolerance = goals, goal_tolerance
+        self.detector = StallDetector(stall_steps, tolerance)
+        self.joint_steps = check_int("joint_steps", joint_steps, 1)
+        self.reset()
+
+    def reset(self) -> None:
+        """No robot stalled, none solved jointly."""
+        self.detector.reset(len(self.goals))
+        self.remaining = np.zeros(len(self.goals), dtype=np.int64)
+
+    def step(self, positions: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Count one step at ``positions`` ``(N, 2)`` with neighbourhood ``near`` ``(N, N)``.
+
+        Returns:
+            The robots to solve jointly this step ``(G,)`` (increasing), and whether a standoff was detected now.
+        """
+        distance = np.linalg.norm(positions - self.goals, axis=-1)
+        stalled = self.detector.update(distance, distance <= self.goal_tolerance)
+        new = standoff_group(stalled & (self.remaining == 0), near)
+        self.remaining[new] = self.joint_steps
+        group = np.flatnonzero(self.remaining > 0)
+        self.remaining[group] -= 1
+        # Once its joint steps are over a robot counts afresh: K more steps without progress detect it again.
+        self.detector.forgive(group[self.remaining[group] == 0], distance)
+        return group, len(new) > 0
+
+
 def standoff_group(stalled: np.ndarray, near: np.ndarray) -> np.ndarray:
     """The robots of the standoffs: stalled robots with a neighbour, and their neighbours.
 
