@@ -63,13 +63,15 @@ from typing import Any
 
 import numpy as np
 
+from baselines.branch_and_bound import GroupSearch
 from baselines.mpc import group_solver
 from baselines.problem import SwitchingProblem, first_motion_table
-from baselines.search import solve
+from baselines.search import Solution, components, solve
 from baselines.settings import SwitchingSettings
 from baselines.strategies import BallMargin, BallPropagation, StageCost, Strategies, per_motion
 from swarm_env.evaluation.controller import APPLIED_STATUSES, SAFE_MOTION, Controller, Metric, Plan, build_settings
 from swarm_env.scenario import Scenario, load_scenario
+from swarm_env.swept import chord_lower_bound, deviation_bounds
 from swarm_env.validation import check_per_motion
 
 #: Cost of one override; the tie-breaks of a whole team stay far below it.
@@ -120,6 +122,12 @@ class Shield:
         table = first_motion_table(sc.robot.n_motions, self.settings.horizon)
         self.problem = SwitchingProblem(sc, self.settings, design, table)
         self.group_solver = group_solver(self.settings.solver)
+        # Along the first step (swarm_env.swept): each motion's arc deviation trapezoid, and the
+        # start clearance beyond which no step can come below zero (chord, error, deviation).
+        robot = sc.robot
+        self.slope, self.height = deviation_bounds(robot.v, robot.omega, sc.dt)  # (M,) each
+        chord = np.linalg.norm(self.problem.offsets[:, 0], axis=-1)  # (M,): row m moves by motion m first
+        self.swept_reach = float(np.max(chord + self.disturbance_bound + self.height))
 
     def shield(
         self, poses: np.ndarray, proposed: np.ndarray, preference: np.ndarray | None
@@ -133,7 +141,7 @@ class Shield:
         """
         n, problem = len(poses), self.problem
         positions = problem.predict(poses)  # (N, M, H, 2)
-        feasible = problem.obstacle_feasible(poses, positions)  # (N, M)
+        feasible = problem.obstacle_feasible(poses, positions) & self.swept_obstacle_safe(poses, positions)  # (N, M)
         if self.disturbance_bound[SAFE_MOTION] == 0.0:
             feasible[:, SAFE_MOTION] = True  # spinning is never displaced: always safe (multiplicative)
         if preference is None:
@@ -153,9 +161,126 @@ class Shield:
             node_limit=self.settings.node_limit,
             infeasible_reason=reason,
         )
+        if solution.choice is not None:
+            pair_safe = self.swept_pair_safe(poses, positions)
+            if pair_safe is not None:
+                solution = self._swept_repair(solution, pair_safe, positions, costs, feasible, deadline)
         if solution.choice is None:
             return np.full(n, SAFE_MOTION), solution.status, solution.info
         return problem.sequences[solution.choice, 0], solution.status, solution.info
+
+    def swept_obstacle_safe(self, poses: np.ndarray, positions: np.ndarray) -> np.ndarray:
+        """``(N, M)`` bool: the motions whose first step stays clear of every obstacle throughout (swept).
+
+        The error grows as ``tau D_M(m)`` over the step, so the true path lies within the arc's
+        deviation plus ``tau D_M(m)`` of the nominal chord (:func:`~swarm_env.swept.chord_lower_bound`).
+        Obstacles the robot already touches, and those beyond a step's reach, are not checked;
+        the spinning steps after the first keep the nominal position, inside error balls that
+        only grow, which the constraint at step ``H`` covers.
+        """
+        sc = self.scenario
+        ok = np.ones(positions.shape[:2], dtype=bool)
+        if sc.n_obstacles == 0:
+            return ok
+        offset = poses[:, None, :2] - sc.obstacle_centers  # (N, K, 2)
+        rho = sc.obstacle_radii + sc.robot.radius
+        clear = np.hypot(offset[..., 0], offset[..., 1]) - rho
+        i, k = np.nonzero((clear >= 0.0) & (clear < self.swept_reach))
+        if len(i):
+            delta = positions[i, :, 0] - poses[i, None, :2]  # (Q, M, 2)
+            low = chord_lower_bound(offset[i, k][:, None], delta, self.disturbance_bound, self.slope, self.height)
+            np.logical_and.at(ok, i, low >= rho[k][:, None])
+        return ok
+
+    def swept_pair_safe(self, poses: np.ndarray, positions: np.ndarray) -> np.ndarray | None:
+        """``(N, N, M, M)`` bool: the joint first motions of each pair whose paths keep ``2 R_rob`` apart all along.
+
+        The relative path lies within both arcs' deviations plus ``tau (D_M(m) + D_M(m'))`` of
+        the relative chord (:func:`~swarm_env.swept.chord_lower_bound`). Pairs already in
+        collision, and pairs farther apart than one step can close, are all ``True``; ``None``
+        when every pair is.
+        """
+        n, m = positions.shape[:2]
+        rel = poses[:, None, :2] - poses[None, :, :2]  # (N, N, 2)
+        clear = np.hypot(rel[..., 0], rel[..., 1]) - self.problem.pair_rho
+        i, j = np.nonzero(np.triu((clear >= 0.0) & (clear < 2.0 * self.swept_reach), k=1))
+        if not len(i):
+            return None
+        delta = positions[:, :, 0] - poses[:, None, :2]  # (N, M, 2)
+        bound, slope, height = self.disturbance_bound, self.slope, self.height
+        low = chord_lower_bound(
+            rel[i, j][:, None, None],
+            delta[i][:, :, None] - delta[j][:, None, :],
+            bound[:, None] + bound[None, :],
+            slope[:, None] + slope[None, :],
+            height[:, None] + height[None, :],
+        )  # (Q, M, M)
+        safe = low >= self.problem.pair_rho
+        if safe.all():
+            return None
+        table = np.ones((n, n, m, m), dtype=bool)
+        table[i, j], table[j, i] = safe, safe.transpose(0, 2, 1)
+        return table
+
+    def _swept_repair(
+        self,
+        solution: Solution,
+        pair_safe: np.ndarray,
+        positions: np.ndarray,
+        costs: np.ndarray,
+        feasible: np.ndarray,
+        deadline: float,
+    ) -> Solution:
+        """The optimum with the pair conditions along the first step, from the engine's optimum without them.
+
+        Where the engine's choice keeps them it is that optimum (an optimum of a relaxation
+        that is feasible). Otherwise the robots joined to a breach by coupled pairs or by pairs
+        with a condition are solved again, exactly, by the branch-and-bound with the condition
+        in its pair test (:class:`SweptGroupSearch`); the other groups keep the engine's choice,
+        which no constraint links to them.
+        """
+        choice = solution.choice.copy()
+        breached = ~pair_safe[np.arange(len(choice))[:, None], np.arange(len(choice))[None, :], choice[:, None], choice]
+        if not breached.any():
+            return solution
+        conditioned = np.argwhere(np.triu(~pair_safe.all(axis=(2, 3)), k=1))
+        edges = np.array(sorted({*map(tuple, conditioned.tolist()), *self.problem.coupled_pairs(positions, feasible)}))
+        touched = set(np.flatnonzero(breached.any(axis=1)).tolist())
+        info = dict(solution.info)
+        nodes = int(info.get("nodes", 0))
+        for group in components(len(choice), edges):
+            if not touched.intersection(group):
+                continue
+            members = set(group)
+            group_edges = [(a, b) for a, b in edges.tolist() if a in members]
+            search = SweptGroupSearch(pair_safe, self.problem, group, group_edges, positions, costs, feasible)
+            picked, limit = search.run(deadline, self.settings.node_limit - nodes)
+            nodes += search.nodes
+            if picked is None:
+                reason = "no joint motion keeps clear along the step" if limit is None else f"{limit} in the repair"
+                return Solution(None, "infeasible" if limit is None else limit, {"reason": reason, "nodes": nodes})
+            choice[group] = picked
+        info.update(nodes=nodes, swept_repair=True)
+        return Solution(choice, solution.status, info)
+
+
+class SweptGroupSearch(GroupSearch):
+    """The branch-and-bound of one coupled group, whose pair test also asks the first step's condition along the arcs.
+
+    Args:
+        pair_safe: ``(N, N, M, M)`` from :meth:`Shield.swept_pair_safe` (rows of the shield's
+            table are its motions).
+        *args: those of :class:`~baselines.branch_and_bound.GroupSearch`.
+    """
+
+    def __init__(self, pair_safe: np.ndarray, *args: Any) -> None:
+        super().__init__(*args)
+        self.pair_safe = pair_safe
+
+    def rows(self, r: int, pos: np.ndarray, q: int, width: int) -> np.ndarray:
+        """:meth:`GroupSearch.rows` and the condition along the first step."""
+        sampled = super().rows(r, pos, q, width)
+        return sampled & self.pair_safe[r, q][np.ix_(self.cand[r][pos], self.cand[q][:width])]
 
 
 class ShieldedController(Controller):

@@ -48,6 +48,7 @@ import numpy as np
 from swarm_env.dynamics import Stepper, motion_increments, rotation_factors
 from swarm_env.geometry import face_normals, polytope_margin
 from swarm_env.scenario import SAFE_MOTION, Scenario
+from swarm_env.swept import chord_lower_bound, deviation_bounds
 from swarm_env.validation import check_int
 
 DEFAULT_FACES = 8
@@ -92,6 +93,12 @@ class ActionMasker:
         self.pair_rho = 2.0 * robot.radius
         n = scenario.n_robots
         self.others = ~np.eye(n, dtype=bool)[:, :, None, None]  # (N, N, 1, 1): j != i
+        # Along the first step (swarm_env.swept): each motion's arc deviation trapezoid, and the
+        # start clearance from which no path of one step can come below zero, whatever the error:
+        # chord, error ball and deviation of the farthest-reaching motion (twice for a pair).
+        self.slope, self.height = deviation_bounds(robot.v, robot.omega, scenario.dt)  # (M,) each
+        chord = np.hypot(increments.along, increments.across)
+        self.swept_reach = float(np.max(chord + self.bound + self.height))
 
     def __call__(self, poses: np.ndarray) -> np.ndarray:
         """``(B, N, M)`` int8: 1 where the motion is allowed, for poses ``(B, N, 3)``.
@@ -119,8 +126,44 @@ class ActionMasker:
             margins = (rel @ self.normals.T).max(axis=-1) - self.pair_rho  # (B, N_i, N_j, M, M')
             needed = self.reach[:, None] + self.reach[None, :]  # (M, M')
             ok &= ((margins >= needed) | ~self.others).all(axis=(2, 4))
+        ok &= self._swept_safe(poses[..., :2], nxt)
         if self.spin_always:
             ok[..., SAFE_MOTION] = True
+        return ok
+
+    def _swept_safe(self, start: np.ndarray, nxt: np.ndarray) -> np.ndarray:
+        """``(B, N, M)`` bool: the motions whose first step keeps every clearance ``>= 0`` throughout (swept).
+
+        The error of a step held constant grows as ``tau D_M(m)``, so a robot's true path lies
+        within its arc's deviation plus ``tau D_M(m)`` of its nominal chord, and a pair's relative
+        path within the sum of both of the relative chord (each neighbour motion ``m'`` alike):
+        :func:`~swarm_env.swept.chord_lower_bound`. Pairs already in collision at the start, and
+        pairs farther apart than one step can close (:attr:`swept_reach`), are not checked.
+        """
+        ok = np.ones(nxt.shape[:-1], dtype=bool)
+        delta = nxt - start[:, :, None, :]  # (B, N, M, 2) nominal chords
+        bound, slope, height = self.bound, self.slope, self.height
+        if len(self.centers):
+            offset = start[:, :, None, :] - self.centers  # (B, N, K, 2)
+            clear = np.hypot(offset[..., 0], offset[..., 1]) - self.obstacle_rho  # (B, N, K)
+            b, i, k = np.nonzero((clear >= 0.0) & (clear < self.swept_reach))
+            if len(b):
+                low = chord_lower_bound(offset[b, i, k][:, None], delta[b, i], bound, slope, height)  # (Q, M)
+                np.logical_and.at(ok, (b, i), low >= self.obstacle_rho[k][:, None])
+        if start.shape[1] > 1:
+            rel = start[:, :, None, :] - start[:, None, :, :]  # (B, N, N, 2)
+            clear = np.hypot(rel[..., 0], rel[..., 1]) - self.pair_rho
+            b, i, j = np.nonzero((clear >= 0.0) & (clear < 2.0 * self.swept_reach) & self.others[:, :, 0, 0])
+            if len(b):
+                chords = delta[b, i][:, :, None] - delta[b, j][:, None, :]  # (Q, M, M')
+                low = chord_lower_bound(
+                    rel[b, i, j][:, None, None],
+                    chords,
+                    bound[:, None] + bound[None, :],
+                    slope[:, None] + slope[None, :],
+                    height[:, None] + height[None, :],
+                )
+                np.logical_and.at(ok, (b, i), (low >= self.pair_rho).all(axis=-1))
         return ok
 
     def _next_positions(self, poses: np.ndarray) -> np.ndarray:

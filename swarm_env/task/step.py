@@ -16,6 +16,8 @@ import numpy as np
 from swarm_env.geometry import DiscClearances
 from swarm_env.masks import ActionMasker
 from swarm_env.scenario import Scenario
+from swarm_env.swept import StepMotion
+from swarm_env.task.collisions import SweptCollisions
 from swarm_env.task.fields import BLOCKS, STATE_FIELDS
 from swarm_env.task.settings import TaskSettings
 
@@ -39,7 +41,9 @@ class Measurements(NamedTuple):
         clearance: ``(B, N, N + K)`` robot-robot (``+inf`` on the diagonal), then
             robot-obstacle clearances.
         parked: ``(B, N)`` within the goal tolerance.
-        collided: ``(B, N)`` in collision with a robot or an obstacle (clearance < 0).
+        collided: ``(B, N)`` in collision with a robot or an obstacle: clearance < 0 at the
+            sampling instant or, when the step is known (:meth:`Task.measure`), anywhere along
+            it for a pair that was clear at its start (:mod:`swarm_env.swept`).
     """
 
     goal_rows: np.ndarray
@@ -172,6 +176,7 @@ class Task:
         full = (num_envs, n, entities)
         margin = np.broadcast_to(np.concatenate([np.zeros(n), np.full(k, robot.radius)]), full).copy()
         self._clearances = DiscClearances(points, self._entities, np.broadcast_to(reach, full).copy(), margin)
+        self._swept = SweptCollisions(scenario, reach, margin[0, 0])
         self._goals_t = np.broadcast_to(scenario.goals.T[:, None, :], (2, num_envs, n)).copy()
         self._group_key = np.broadcast_to(np.concatenate([np.zeros(n), np.full(k, OBSTACLE_KEY)]), full).copy()
 
@@ -252,8 +257,17 @@ class Task:
         events = np.array([-w.time_penalty, -w.time_penalty - w.park_bonus, w.park_bonus, 0.0])
         self._event_reward = np.concatenate([events, events - w.collision_penalty])
 
-    def measure(self, poses: np.ndarray) -> Measurements:
-        """Distances, clearances (SPEC section 3), parked and collided flags of ``poses`` ``(B, N, 3)``."""
+    def measure(self, poses: np.ndarray, step: StepMotion | None = None) -> Measurements:
+        """Distances, clearances (SPEC section 3), parked and collided flags of ``poses`` ``(B, N, 3)``.
+
+        Args:
+            poses: ``(B, N, 3)`` the poses to measure.
+            step: the step that led to them (``start`` ``(B, N, 3)``, ``v`` and ``omega``
+                ``(B, N)``), or ``None`` (a reset). When given, a pair clear at the step's start
+                and end also counts as collided where its clearance comes below zero between
+                the two instants, along the exact arcs (:mod:`swarm_env.swept`); the clearances
+                stay those of the sampling instant (they are what a robot observes).
+        """
         positions = self._positions
         positions[...] = poses[..., :2].transpose(2, 0, 1)
         self._entity_robots[...] = positions
@@ -264,6 +278,8 @@ class Task:
             collided = _any_last(clearance < _ZERO)
         else:
             collided = _min_last(clearance) < _ZERO
+        if step is not None:
+            collided = self._swept(poses, step, clearance, collided)
         return Measurements(to_goal, distance, clearance, distance <= self._tolerance, collided)
 
     def observe(self, poses: np.ndarray, m: Measurements) -> np.ndarray:
