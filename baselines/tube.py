@@ -28,10 +28,30 @@ Decisions the seed leaves open (documented here, our choices):
   ``carrot_lookahead * N_p * D_p`` ahead along the shortest collision-free path around the
   inflated obstacles (:mod:`baselines.guide`): our addition to the seed, needed to leave the
   local minima where the goal's projection falls inside a blocking face. ``carrot=False`` is the
-  seed's cost with the goal as the target.
+  seed's cost with the goal as the target. A reference inside the guide's discs (sliding along
+  a face, or starting inside) takes its carrot from the nearest free grid node: from inside,
+  the guide's path runs through the obstacle, and that carrot holds the reference against the
+  face for good.
+- **Yielding.** Two references that press on each other's pair face (measured along the
+  polytope's faces, as the rows are) and have both stalled for ``yield_after`` steps away
+  from their goals: one backs along its history until clear of the other's geodesic path.
 - **Reference step.** The first planned step is clipped to the disc ``|Delta p_ref| <= D_p``
   (it already lies in the inscribed polygon up to solver tolerance), so that the bound
   ``R_M`` holds exactly.
+
+What it guarantees, by disturbance (the safety table of the site's safety page; collisions at
+the sampling instants):
+
+| controller | none | bounded multiplicative | bounded additive | Gaussian multiplicative | Gaussian additive |
+|---|---|---|---|---|---|
+| tube | holds, references apart | no bounded tube at 0.4 | holds, references apart | not guaranteed | not guaranteed |
+
+Robots stay within ``R_M`` of references that keep ``2 (R_rob + R_M)`` apart, so no collision
+once the references are separated, while ``D_p + D_d <= D_M``. Under the seed's multiplicative
+0.4 no bounded ``R_M`` exists and the controller refuses with a ``ValueError``; Gaussian noise
+has no bound. Reaching the goals is not guaranteed: a goal within ``R_obs + R_rob + R_M`` of an
+obstacle centre is out of the reference's reach (:mod:`baselines.experiments.reference_paths`
+decides, per layout, whether the references have a path at all).
 
 Solver: the cvxpy problem is built once with ``cp.Parameter`` (DPP) and re-solved each step with
 Clarabel, OSQP on failure; when both fail the plan's status is not optimal, the base class
@@ -50,6 +70,7 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
+from scipy.ndimage import distance_transform_edt
 from shapely import LineString, Point
 
 from baselines.auxiliary import SwitchedAffine, auxiliary_motions
@@ -176,6 +197,8 @@ class TubeMPC(Controller):
             rho = self._obstacle_rho.max(initial=0.0)
             extra = rho * (1.0 / math.cos(math.pi / s.faces) - 1.0)
             self.guide = GeodesicGuide(sc, inflation=sc.robot.radius + self.tube_radius + extra)
+            # Nearest free node of every grid node: a blocked node's index points outside the discs.
+            self._exit_node = distance_transform_edt(self.guide.blocked, return_distances=False, return_indices=True)
         self._lookahead = s.carrot_lookahead * s.horizon * s.reference_rate
         self._build_problem()
         self.reset()
@@ -241,7 +264,7 @@ class TubeMPC(Controller):
         self.references = current.copy()
         motions = auxiliary_motions(poses, current, self.system)[:, None].astype(np.int64)
         candidate = self._candidate if self._candidate is not None else np.repeat(current[:, None], h, axis=1)
-        target = self.scenario.goals if self.guide is None else self.guide.carrot(current, self._lookahead)
+        target = self.scenario.goals if self.guide is None else self.guide.carrot(self._exits(current), self._lookahead)
         target = self._deadlock_targets(current, target)
         self._set_parameters(current, target, candidate)
         status = self._solve()
@@ -293,13 +316,16 @@ class TubeMPC(Controller):
         away = np.linalg.norm(current - goals, axis=1) > self.scenario.goal_tolerance
         stuck = (moved < s.reference_rate) & away
         i, j = self._pairs[:, 0], self._pairs[:, 1]
-        touching = np.linalg.norm(current[i] - current[j], axis=1) < self._pair_rho + 2.0 * s.reference_rate
+        # Touching along the polytope faces the pair rows use: two references pressed against a
+        # face may sit up to 1 / cos(pi / faces) farther apart than the face's inradius.
+        gap = np.max((current[i] - current[j]) @ self._normals.T, axis=1)
+        touching = gap < self._pair_rho + 2.0 * s.reference_rate
         self._stalled = np.where(touching & stuck[i] & stuck[j], self._stalled + 1, 0)
         for p in np.flatnonzero(self._stalled >= 1):
             a, b = int(i[p]), int(j[p])
             if a in self._yielding or b in self._yielding:
                 continue
-            paths = {r: self._geodesic_path(self.guide, current, r) for r in (a, b)}
+            paths = {r: self._geodesic_path(current, r) for r in (a, b)}
             history = np.asarray(self._history)
             # Clearance of each one's way back (its history) from the other's way forward.
             back_clear = {r: min(_distance_to_path(q, paths[o]) for q in history[::10, r]) for r, o in ((a, b), (b, a))}
@@ -310,12 +336,33 @@ class TubeMPC(Controller):
             target[yielder] = self._history[max(len(self._history) - 1 - 2 * s.yield_after, 0)][yielder]
         return target
 
-    @staticmethod
-    def _geodesic_path(guide: GeodesicGuide, current: np.ndarray, robot: int, spacing: float = 0.05) -> np.ndarray:
+    def _exits(self, positions: np.ndarray) -> np.ndarray:
+        """``(N, 2)`` positions with those inside the guide's grown discs moved to the nearest free node.
+
+        A reference slides along a polytope face, between the face (inradius ``rho``) and the
+        guide's circumscribing disc, and may start deeper. Inside a disc the guide's tree leads
+        through the obstacle to the rim nearest the goal, so a carrot taken there points into the
+        face and the convex QP (26) stalls against it; a carrot taken from the nearest free node
+        leads around the obstacle instead.
+        """
+        guide = self.guide
+        if guide is None:
+            return positions
+        ny, nx = guide.shape
+        node = np.rint((positions - guide.origin) / guide.resolution).astype(np.int64)
+        ix, iy = np.clip(node[:, 0], 0, nx - 1), np.clip(node[:, 1], 0, ny - 1)
+        inside = guide.blocked[iy, ix]
+        ex_y, ex_x = self._exit_node[0][iy, ix], self._exit_node[1][iy, ix]
+        exits = guide.origin + guide.resolution * np.stack([ex_x, ex_y], axis=-1)
+        return np.where(inside[:, None], exits, positions)
+
+    def _geodesic_path(self, current: np.ndarray, robot: int, spacing: float = 0.05) -> np.ndarray:
         """Points every ``spacing`` m along ``robot``'s geodesic path from its reference to its goal."""
-        total = float(guide.distance(current[:, None])[robot, 0])
+        guide = self.guide
+        start = self._exits(current)
+        total = float(guide.distance(start[:, None])[robot, 0])
         lengths = np.arange(spacing, total + spacing, spacing)
-        points = [current[robot]] + [guide.carrot(current, float(length))[robot] for length in lengths]
+        points = [current[robot]] + [guide.carrot(start, float(length))[robot] for length in lengths]
         return np.asarray(points)
 
     def _set_parameters(self, start: np.ndarray, target: np.ndarray, candidate: np.ndarray) -> None:

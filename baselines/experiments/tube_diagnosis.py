@@ -1,0 +1,185 @@
+"""``python -m baselines.experiments.tube_diagnosis``: where the tube fails, is there a path at all?
+
+For every layout of the seed's tube experiment (``thesis`` and ``thesis_like:seed=0..19``,
+no disturbance, seed 0, the scenario's 1500 steps) this decides with
+:func:`baselines.experiments.reference_paths.reference_paths` whether the references can reach
+their goals in the geometry inflated by ``R_M``, runs the tube once, and says per robot why it
+ended where it did, measured on its references: parked; its goal inside an inflated obstacle
+(no path); stalled (moved less than ``D_p`` over the last :data:`STALL_WINDOW` steps) against
+an obstacle's face or another reference; or still moving when the steps ran out. It writes
+``results/tube/diagnosis.json`` and ``results/tube/diagnosis.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines.experiments.reference_paths import ReferencePaths, reference_paths
+from baselines.tube import TubeMPC
+from swarm_env.evaluation.runner import run_episode
+from swarm_env.evaluation.stats import format_rate, wilson_interval
+from swarm_env.geometry import face_normals
+from swarm_env.scenario import Scenario, expand_scenarios, load_scenario
+
+#: Steps over which a reference that moved less than ``D_p`` in total counts as stalled.
+STALL_WINDOW = 200
+
+
+def robot_outcomes(
+    scenario: Scenario,
+    references: np.ndarray,
+    final_distance: np.ndarray,
+    paths: ReferencePaths,
+    rate: float,
+    pair_rho: float,
+    faces: int = 8,
+) -> list[str]:
+    """Why each robot ended where it did: ``parked`` or the cause measured on its references.
+
+    Args:
+        scenario: the layout.
+        references: ``(T, N, 2)`` the applied references of every step.
+        final_distance: ``(N,)`` each robot's last distance to its goal.
+        paths: the layout's :func:`reference_paths`.
+        rate: ``D_p``, the reference's largest step (m).
+        pair_rho: ``2 (R_rob + R_M)``.
+        faces: the polytope faces of the QP's rows.
+
+    Returns:
+        Per robot one of ``parked``; ``goal inside an inflated obstacle``; ``stalled against an
+        obstacle``; ``stalled against robot j (parked / moving)``; ``stalled`` (neither);
+        ``moving when the steps ran out``.
+    """
+    normals = face_normals(faces)
+    last = references[-1]
+    window = references[max(len(references) - 1 - STALL_WINDOW, 0)]
+    moved = np.linalg.norm(last - window, axis=1)
+    parked = np.asarray(final_distance) <= scenario.goal_tolerance
+    rho = scenario.obstacle_radii + scenario.robot.radius + paths.tube_radius
+    out = []
+    for i in range(scenario.n_robots):
+        if parked[i]:
+            out.append("parked")
+        elif paths.goal_depth[i] > 0:
+            out.append("goal inside an inflated obstacle")
+        elif moved[i] >= rate or len(references) <= STALL_WINDOW:
+            out.append("moving when the steps ran out")
+        else:
+            obstacle = np.max((last[i] - scenario.obstacle_centers) @ normals.T, axis=1) - rho if len(rho) else []
+            gaps = np.max((last[i] - last) @ normals.T, axis=1) - pair_rho
+            gaps[i] = np.inf
+            j = int(np.argmin(gaps))
+            if gaps[j] < 2 * rate:
+                out.append(f"stalled against robot {j} ({'parked' if parked[j] else 'not parked'})")
+            elif len(obstacle) and np.min(obstacle) < 2 * rate:
+                out.append("stalled against an obstacle")
+            else:
+                out.append("stalled")
+    return out
+
+
+def diagnose(
+    names: list[str], tube_settings: dict[str, Any] | None = None, spacing: float = 0.4
+) -> list[dict[str, Any]]:
+    """Decide the path question and run the tube once on each layout (no disturbance, seed 0).
+
+    Returns:
+        One row per layout: the :class:`ReferencePaths` fields, the episode's record (its
+        per-step solve times left out) and :func:`robot_outcomes`.
+    """
+    rows = []
+    for name in names:
+        scenario = load_scenario(name).with_overrides(disturbance="none")
+        controller = TubeMPC(scenario, **(tube_settings or {}))
+        paths = reference_paths(scenario, controller.tube_radius, spacing=spacing)
+        episode = run_episode(controller, scenario, seed=0)
+        references = np.stack([o["references"] for o in episode.overlays])
+        record = {k: v for k, v in episode.record.items() if k != "step_solve_ms"}
+        outcomes = robot_outcomes(
+            scenario,
+            references,
+            np.asarray(record["final_distance"]),
+            paths,
+            controller.settings.reference_rate,
+            2.0 * (scenario.robot.radius + controller.tube_radius),
+            controller.faces,
+        )
+        rows.append({"scenario": name, **asdict(paths), "episode": record, "robots": outcomes})
+    return rows
+
+
+def report(rows: list[dict[str, Any]]) -> str:
+    """The Markdown report: the verdict and the outcome per layout, then the counts with intervals."""
+    lines = [
+        "# The tube's reference paths at R_M, layout by layout",
+        "",
+        "Rebuilt by `python -m baselines.experiments.tube_diagnosis` (see README.md). *path*: a witness,",
+        "the references moving one at a time between rest spots in the inflated free space; *no path*: a",
+        "necessary condition fails (the reason is given); *undecided*: neither. The episode: the tube,",
+        "no disturbance, seed 0, the scenario's 1500 steps. Robots: why each one ended where it did,",
+        f"measured on its references (stalled: moved less than D_p over the last {STALL_WINDOW} steps).",
+        "",
+        "| layout | R_M paths | why not | success | parked step | robots |",
+        "|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        ep = row["episode"]
+        lines.append(
+            f"| `{row['scenario']}` | {row['verdict']} | {'; '.join(row['reasons']) or '—'} | "
+            f"{'yes' if ep['success'] else 'no'} | {ep['parked_step'] if ep['parked_step'] is not None else '—'} | "
+            f"{'; '.join(f'{i}: {o}' for i, o in enumerate(row['robots']))} |"
+        )
+    lines += ["", "| layouts | count | tube parks them | of which robots fail because |", "|---|---|---|---|"]
+    for verdict in ("path", "no path", "undecided"):
+        group = [r for r in rows if r["verdict"] == verdict]
+        if not group:
+            continue
+        wins = sum(r["episode"]["success"] for r in group)
+        causes: dict[str, int] = {}
+        for r in group:
+            for o in r["robots"]:
+                if o != "parked" and not r["episode"]["success"]:
+                    causes[o] = causes.get(o, 0) + 1
+        cause_text = ", ".join(f"{c} ({k} robots)" for c, k in sorted(causes.items())) or "—"
+        lines.append(f"| {verdict} | {len(group)} | {format_rate(wins, len(group))} | {cause_text} |")
+    return "\n".join(lines) + "\n"
+
+
+def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Counts of the verdicts and the tube's success within each, with Wilson 95 % intervals."""
+    out: dict[str, Any] = {"layouts": len(rows)}
+    for verdict in ("path", "no path", "undecided"):
+        group = [r for r in rows if r["verdict"] == verdict]
+        wins = sum(bool(r["episode"]["success"]) for r in group)
+        out[verdict] = {"layouts": len(group), "success": wins, "success_ci95": wilson_interval(wins, len(group))}
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m baselines.experiments.tube_diagnosis",
+        description="Whether the tube's references have a path at R_M, and whether the tube finds it.",
+    )
+    parser.add_argument("--layouts", default="thesis_like:seed=0..19", help="scenario group (default: %(default)s)")
+    parser.add_argument("--thesis", action=argparse.BooleanOptionalAction, default=True, help="add `thesis`")
+    parser.add_argument("--spacing", type=float, default=0.4, help="rest-spot grid spacing (m, default %(default)s)")
+    parser.add_argument("--out", type=Path, default=Path("results/tube"), help="output folder (default: %(default)s)")
+    args = parser.parse_args(argv)
+    names = (["thesis"] if args.thesis else []) + expand_scenarios(args.layouts)
+    rows = diagnose(names, spacing=args.spacing)
+    args.out.mkdir(parents=True, exist_ok=True)
+    document = {"schema": "tube-diagnosis/1", "summary": summary(rows), "layouts": rows}
+    (args.out / "diagnosis.json").write_text(json.dumps(document, indent=1) + "\n")
+    (args.out / "diagnosis.md").write_text(report(rows))
+    print(report(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
