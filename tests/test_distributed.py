@@ -139,13 +139,14 @@ def test_the_standoff_group_is_the_stalled_robots_with_a_neighbour_and_those_nei
     assert standoff_group(np.zeros(6, dtype=bool), near).tolist() == []
 
 
-def test_the_standoff_stays_without_detection_and_parks_with_it():
+@pytest.mark.parametrize("rounds", ["sequential", "jacobi"])
+def test_the_standoff_stays_without_detection_and_parks_with_it(rounds):
     scenario = standoff_scenario()
     start = np.linalg.norm(scenario.starts[:, :2] - scenario.goals, axis=1)
-    alone = run_episode(DistributedMPC(scenario, stall_steps=0), scenario, 0, max_steps=300).record
+    alone = run_episode(DistributedMPC(scenario, rounds=rounds, stall_steps=0), scenario, 0, max_steps=300).record
     assert not alone["success"] and "standoffs" not in alone
     assert np.all(np.array(alone["final_distance"]) >= start - 1e-3)  # 300 steps and not a millimetre closer
-    joint = run_episode(DistributedMPC(scenario), scenario, 0).record
+    joint = run_episode(DistributedMPC(scenario, rounds=rounds), scenario, 0).record
     assert joint["success"] and joint["collisions"] == 0
     assert joint["standoffs"] >= 1 and joint["standoff_steps"] >= 1 and joint["standoff_robots_max"] == 2
 
