@@ -60,10 +60,10 @@ class DistributedSettings(StochasticSettings):
     motion, spread as the disturbance kind says."""
 
     stall_steps: int = STALL_STEPS
-    """``K``: a robot not parked whose distance to its goal has not decreased for this many steps is stalled, and
-    the standoff it is in (it and its neighbours) is solved jointly; 0: never (the protocol alone)."""
+    """``K``: a robot not parked whose distance to its goal has not decreased for this many steps is stalled; with
+    a neighbour, it and its neighbours are solved jointly (a standoff); 0: never (the protocol alone)."""
     stall_tolerance: float = 1e-4
-    """Progress is a distance to the goal below the best one so far by more than this (m)."""
+    """Progress is a distance to the goal more than this below the distance at the robot's last progress (m)."""
     joint_steps: int = 20
     """Steps a standoff's robots are solved jointly once it is detected."""
 
