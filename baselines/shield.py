@@ -36,16 +36,34 @@ every robot spinning, and is shielded like any other proposal.
   ``displacement_bound``), so the above holds on the steps where every draw lies within 3 sigma
   (a 2-D draw leaves that disc with probability ``e^-4.5 = 1.1 %`` per robot-step).
 
-| | none | bounded multiplicative | bounded additive | Gaussian |
-|---|---|---|---|---|
-| shield | holds | holds | for ``H`` steps after the last safe joint motion; not forever | holds within 3 sigma |
+**In continuous time.** Safe also asks that the first step keeps every disc clearance
+``>= 0`` all along the arcs of eq. (8), whatever the error (held over the step, it grows as
+``tau D_M(m)``): :func:`swarm_env.swept.chord_lower_bound` of the relative chord, both arcs'
+deviation from their chords and the growing error, per robot and motion against the obstacles
+(:meth:`Shield.swept_obstacle_safe`, into the feasible motions) and per pair and joint motion
+(:meth:`Shield.swept_pair_safe`). The engine's optimum is checked against the pair condition;
+where it breaks it, the groups joined to the breach are solved again exactly with the condition
+in the branch-and-bound's pair test (:class:`SweptGroupSearch`), so the result is still the
+fewest overrides. Pairs already in collision are not checked. The ``H - 1`` spinning steps
+need nothing more: the nominal position stays and the error balls only grow, so the
+constraint at step ``H`` covers them. At ``T = 0.1 s`` the condition rarely binds; at ``T = 1 s``
+it refuses two robots driving through each other between two clear instants
+(``tests/test_continuous_time.py``).
+
+| | no disturbance | bounded multiplicative | bounded additive | Gaussian, multiplicative | Gaussian, additive |
+|---|---|---|---|---|---|
+| shield | holds | holds | for H steps (--shield-horizon H), not forever [a] | holds within 3 sigma | not guaranteed |
+
+Each cell is a claim at the sampling instants and along the arcs between them ([a]: the
+counterexamples below; "holds within 3 sigma": on the steps where every draw lies within the
+3-sigma disc).
 
 Tests that try to break each cell (``tests/test_safety_table.py``): random, seeking (each robot
 the motion nearest to a collision), always-failing and greedy proposers, errors uniform,
 Gaussian cut at 3 sigma and adversarial (full length towards the nearest obstacle or robot),
 from fuzzed crowded states (hypothesis), every built-in scenario and generated layouts; every
 approved step is checked against the clearance above, every collision against the ``H``
-consecutive fallbacks. Counterexamples of "not forever" (additive 0.05 m/s is ``D_d = 5 mm``):
+consecutive fallbacks. Counterexamples of "not forever" [a] (additive 0.05 m/s is ``D_d = 5 mm``):
 ``swarm-eval --controller greedy --shield --scenario thesis --disturbance additive --magnitude 0.05
 --seeds 3 --workers 1`` collides at step 126, after 2 steps without a safe joint motion
 (``H = 1``, a test); with ``--shield-horizon 3`` the same command on ``--scenario thesis crowd

@@ -27,15 +27,30 @@ collision ``H`` such steps for both.
 - *Gaussian disturbance*: ``D_M`` is the 3-sigma value, so the above holds on the steps where
   every draw lies within 3 sigma (a 2-D draw leaves that disc with probability ``e^-4.5 = 1.1 %``).
 
-| | none | bounded multiplicative | bounded additive | Gaussian |
-|---|---|---|---|---|
-| masks | holds | holds | for ``H`` steps after the last proven-safe motion; not forever | holds within 3 sigma |
+**In continuous time.** The rule above is about the next sampling instant. Between the two
+instants each robot drives an arc of eq. (8) and its error grows as ``tau D_M(m)`` (one draw
+held over the step), so a motion is allowed only if, besides, the first step keeps every
+disc clearance ``>= 0`` all along, against the obstacles and against every neighbour motion,
+by the certified bound :func:`swarm_env.swept.chord_lower_bound` (the relative chord, both
+arcs' deviation from their chords, the growing error); a pair already in collision is not
+checked. The ``H - 1`` spinning steps need nothing more: the nominal position stays, and the
+error balls only grow, so the last sampled constraint covers them. At the seed's
+``T = 0.1 s`` the chord is 0.017 m and the bound rarely binds; at ``T = 1 s`` it refuses
+motions that cross a neighbour's arc between two clear instants (``tests/test_continuous_time.py``).
+
+| | no disturbance | bounded multiplicative | bounded additive | Gaussian, multiplicative | Gaussian, additive |
+|---|---|---|---|---|---|
+| action masks | holds | holds | not guaranteed [b] | holds within 3 sigma | not guaranteed |
+
+Each cell is a claim at the sampling instants and along the arcs between them ([b]: the
+counterexample below; "holds within 3 sigma": on the steps where every draw lies within the
+3-sigma disc).
 
 Tests that try to break each cell (``tests/test_safety_table.py``): robots choosing uniformly
 among their allowed motions or the one nearest to a collision, errors uniform, Gaussian cut at
 3 sigma and adversarial, from fuzzed crowded states, every built-in scenario and generated
 layouts, each step checked against the clearances above and each collision against the ``H``
-steps before it. The additive counterexample (a test): on ``crowd`` with additive noise of
+steps before it. The additive counterexample [b] (a test): on ``crowd`` with additive noise of
 0.05 m/s, seed 4, the env's one-step masks (``parallel_env(..., action_mask=True)``) with each
 robot taking the greedy controller's motion where its mask allows it and spinning otherwise
 collide at step 95.
@@ -71,6 +86,9 @@ class ActionMasker:
         bound: ``(M,)`` the one-step ``D_M`` of each motion.
         reach: ``(M,)`` the error ball after the motion and ``H - 1`` spinning steps.
         spin_always: whether spinning is never displaced (then it is always allowed).
+        slope, height: ``(M,)`` each motion's arc-deviation trapezoid (:func:`swarm_env.swept.deviation_bounds`).
+        chord: the longest motion's chord (m).
+        swept_reach: a start clearance from which no robot's first step can come below zero (m).
 
     Raises:
         ValueError: ``horizon`` not an integer ``>= 1``.
@@ -98,6 +116,7 @@ class ActionMasker:
         # chord, error ball and deviation of the farthest-reaching motion (twice for a pair).
         self.slope, self.height = deviation_bounds(robot.v, robot.omega, scenario.dt)  # (M,) each
         chord = np.hypot(increments.along, increments.across)
+        self.chord = float(np.max(chord, initial=0.0))
         self.swept_reach = float(np.max(chord + self.bound + self.height))
 
     def __call__(self, poses: np.ndarray) -> np.ndarray:
@@ -118,39 +137,47 @@ class ActionMasker:
         """
         nxt = self._next_positions(poses)  # (B, N, M, 2)
         ok = np.ones(nxt.shape[:-1], dtype=bool)
+        # Along the step, only where some start clearance may be below what one step can close:
+        # a start clearance is at least an end's polytope margin less the chords (the polytope
+        # holds the disc), so the margins computed here settle the usual case in one reduction.
+        near_obstacle = near_pair = False
         if len(self.centers):
             margins = polytope_margin(nxt[..., None, :], self.centers, self.obstacle_rho, self.normals)  # (B,N,M,K)
             ok &= (margins >= self.reach[:, None]).all(axis=-1)
+            near_obstacle = margins.min() < self.swept_reach + self.chord
         if nxt.shape[1] > 1:
             rel = nxt[:, :, None, :, None, :] - nxt[:, None, :, None, :, :]  # (B, N_i, N_j, M, M', 2)
             margins = (rel @ self.normals.T).max(axis=-1) - self.pair_rho  # (B, N_i, N_j, M, M')
             needed = self.reach[:, None] + self.reach[None, :]  # (M, M')
             ok &= ((margins >= needed) | ~self.others).all(axis=(2, 4))
-        ok &= self._swept_safe(poses[..., :2], nxt)
+            near_pair = np.min(margins, where=self.others, initial=np.inf) < 2.0 * (self.swept_reach + self.chord)
+        if near_obstacle or near_pair:
+            ok &= self._swept_safe(poses[..., :2], nxt, near_obstacle, near_pair)
         if self.spin_always:
             ok[..., SAFE_MOTION] = True
         return ok
 
-    def _swept_safe(self, start: np.ndarray, nxt: np.ndarray) -> np.ndarray:
+    def _swept_safe(self, start: np.ndarray, nxt: np.ndarray, obstacles: bool, pairs: bool) -> np.ndarray:
         """``(B, N, M)`` bool: the motions whose first step keeps every clearance ``>= 0`` throughout (swept).
 
         The error of a step held constant grows as ``tau D_M(m)``, so a robot's true path lies
         within its arc's deviation plus ``tau D_M(m)`` of its nominal chord, and a pair's relative
         path within the sum of both of the relative chord (each neighbour motion ``m'`` alike):
         :func:`~swarm_env.swept.chord_lower_bound`. Pairs already in collision at the start, and
-        pairs farther apart than one step can close (:attr:`swept_reach`), are not checked.
+        pairs farther apart than one step can close (:attr:`swept_reach`), are not checked;
+        ``obstacles`` and ``pairs`` say whether to look at each kind at all.
         """
         ok = np.ones(nxt.shape[:-1], dtype=bool)
         delta = nxt - start[:, :, None, :]  # (B, N, M, 2) nominal chords
         bound, slope, height = self.bound, self.slope, self.height
-        if len(self.centers):
+        if obstacles:
             offset = start[:, :, None, :] - self.centers  # (B, N, K, 2)
             clear = np.hypot(offset[..., 0], offset[..., 1]) - self.obstacle_rho  # (B, N, K)
             b, i, k = np.nonzero((clear >= 0.0) & (clear < self.swept_reach))
             if len(b):
                 low = chord_lower_bound(offset[b, i, k][:, None], delta[b, i], bound, slope, height)  # (Q, M)
                 np.logical_and.at(ok, (b, i), low >= self.obstacle_rho[k][:, None])
-        if start.shape[1] > 1:
+        if pairs:
             rel = start[:, :, None, :] - start[:, None, :, :]  # (B, N, N, 2)
             clear = np.hypot(rel[..., 0], rel[..., 1]) - self.pair_rho
             b, i, j = np.nonzero((clear >= 0.0) & (clear < 2.0 * self.swept_reach) & self.others[:, :, 0, 0])
