@@ -105,33 +105,6 @@ def deviation_bounds(v: np.ndarray, omega: np.ndarray, dt: float | np.ndarray) -
     return np.minimum(0.5 * curvature * dt * dt, 2.0 * speed * dt), np.minimum(0.125 * curvature * dt * dt, speed * dt)
 
 
-def _piece_minimum(
-    start: np.ndarray, delta: np.ndarray, offset: np.ndarray, slope: np.ndarray, lo: np.ndarray, hi: np.ndarray
-) -> np.ndarray:
-    """``min over tau in [lo, hi] of |start + tau delta| - offset - slope tau``, ``(...)``, in closed form.
-
-    The function is convex in ``tau``; its derivative ``|delta| s / sqrt(s^2 + q^2) - slope``
-    (``s`` the coordinate along ``delta``, ``q`` the distance of the line from the origin) is
-    zero at ``s = kappa q / sqrt(1 - kappa^2)``, ``kappa = slope / |delta|``; the minimum is
-    there, clipped to ``[lo, hi]``, and the ends are evaluated too (against rounding).
-    """
-    dx, dy = delta[..., 0], delta[..., 1]
-    length = np.hypot(dx, dy)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        along = (start[..., 0] * dx + start[..., 1] * dy) / length
-        across = np.abs(start[..., 0] * dy - start[..., 1] * dx) / length
-        kappa = slope / length
-        s = kappa * across / np.sqrt(1.0 - kappa * kappa)
-        tau = (s - along) / length
-    tau = np.where(kappa >= 1.0, hi, np.where(kappa <= -1.0, lo, tau))
-    tau = np.clip(np.where(np.isfinite(tau), tau, lo), lo, hi)
-
-    def value(t: np.ndarray) -> np.ndarray:
-        return np.hypot(start[..., 0] + t * dx, start[..., 1] + t * dy) - offset - slope * t
-
-    return np.minimum(np.minimum(value(lo), value(hi)), value(tau))
-
-
 def chord_lower_bound(
     start: np.ndarray,
     delta: np.ndarray,
@@ -145,7 +118,15 @@ def chord_lower_bound(
     the relative position of two paths whose chord is ``start -> start + delta``, whose arcs
     deviate by the trapezoids of :func:`deviation_bounds` (``slope``, ``height`` summed over
     both), and whose unknown disturbance adds at most ``tau growth`` (``growth = D_i + D_j``;
-    0 for a known path). Three convex pieces, each minimised in closed form.
+    0 for a known path).
+
+    Each of the trapezoid's three pieces makes ``|start + tau delta| - offset - rate tau``, a
+    convex function of ``tau`` on its interval, whose derivative ``|delta| s / sqrt(s^2 + q^2) -
+    rate`` (``s`` the coordinate along ``delta``, ``q`` the distance of the line from the origin)
+    vanishes at ``s = kappa q / sqrt(1 - kappa^2)``, ``kappa = rate / |delta|``: the minimum is
+    there, clipped to the interval (at an end when ``|kappa| >= 1``). The three pieces go in one
+    computation, and each is evaluated at both ends as well (the least value found is a value of
+    the function, and the minimiser is among the points tried).
 
     Args:
         start: ``(..., 2)`` relative position at the start.
@@ -155,16 +136,27 @@ def chord_lower_bound(
     Returns:
         ``(...)`` the bound (subtract the reach, ``2 R_rob`` or ``R_obs + R_rob``, for a clearance).
     """
-    start, delta = np.broadcast_arrays(np.asarray(start, dtype=np.float64), np.asarray(delta, dtype=np.float64))
-    shape = start.shape[:-1]
-    growth, slope, height = (np.broadcast_to(np.asarray(x, dtype=np.float64), shape) for x in (growth, slope, height))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        knee = np.where(slope > 0.0, height / slope, 0.5)  # where the trapezoid's ramp meets its top, <= 1/2
+    start, delta = np.asarray(start, dtype=np.float64), np.asarray(delta, dtype=np.float64)
+    x0, y0, dx, dy = start[..., 0], start[..., 1], delta[..., 0], delta[..., 1]
+    growth, slope, height = (np.asarray(x, dtype=np.float64) for x in (growth, slope, height))
+    shape = np.broadcast_shapes(x0.shape, dx.shape, growth.shape, slope.shape, height.shape)
+    length = np.hypot(dx, dy)
+    safe = np.where(length > 0.0, length, 1.0)
+    along = (x0 * dx + y0 * dy) / safe
+    across = np.abs(x0 * dy - y0 * dx) / safe
+    knee = np.where(slope > 0.0, height / np.where(slope > 0.0, slope, 1.0), 0.5)  # ramp meets top, <= 1/2
     zero, one = np.zeros(shape), np.ones(shape)
-    ramp_up = _piece_minimum(start, delta, zero, growth + slope, zero, knee)
-    top = _piece_minimum(start, delta, height, growth, knee, 1.0 - knee)
-    ramp_down = _piece_minimum(start, delta, slope, growth - slope, 1.0 - knee, one)
-    return np.minimum(np.minimum(ramp_up, top), ramp_down)
+    # The pieces on a leading axis: rising ramp, top, falling ramp.
+    lo = np.stack([zero, knee + zero, 1.0 - knee + zero])
+    hi = np.stack([knee + zero, 1.0 - knee + zero, one])
+    offset = np.stack([zero, height + zero, slope + zero])
+    rate = np.stack([growth + slope + zero, growth + zero, growth - slope + zero])
+    kappa = np.clip(rate / safe, -1.0, 1.0)
+    turn = kappa * across / np.sqrt(np.maximum(1.0 - kappa * kappa, 1e-300))
+    tau = np.clip(np.where(length > 0.0, (turn - along) / safe, lo), lo, hi)
+    points = np.stack([lo, hi, tau])  # (3 points, 3 pieces, ...)
+    value = np.hypot(x0 + points * dx, y0 + points * dy) - offset - rate * points
+    return value.min(axis=(0, 1))
 
 
 def path_bounds(a: Paths, b: Paths, dt: float) -> np.ndarray:

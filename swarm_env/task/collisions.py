@@ -62,7 +62,9 @@ class SweptCollisions:
             moved = np.hypot(poses[..., 0] - start[..., 0], poses[..., 1] - start[..., 1])
             threshold = 2.0 * (moved.max() + self.deviation)
         near = clearance < threshold
-        if not np.count_nonzero(near):  # the usual case: no pair close enough to have dipped
+        count = np.count_nonzero(near)
+        # The usual cases: no pair close enough to have dipped, or only pairs in collision at the end.
+        if not count or count == np.count_nonzero(clearance < _ZERO):
             return collided
         n = self.n
         b, i, e = np.nonzero(near & (clearance >= _ZERO))
