@@ -267,3 +267,32 @@ def test_the_masks_disallow_a_motion_that_crosses_a_neighbours_arc_between_sampl
     motion = StepMotion(scenario.starts, scenario.robot.v[[1, 1]], scenario.robot.omega[[1, 1]])
     end = step(scenario.starts, motion.v, motion.omega, scenario.dt)[:, :2]
     assert swept_min_clearances(motion, end, scenario.dt, np.zeros((0, 2)), np.zeros(0), R_ROB)[0].min() < -0.02
+
+
+def test_octagon_constraints_at_both_instants_keep_the_arcs_clear_at_the_seeds_numbers() -> None:
+    # Any wheel speeds within v_max = 0.2 m/s (d_iw = 0.105 m), T = 0.1 s, R_rob = 0.055 m, 8 faces:
+    # a pair outside each other's octagon at both instants stays 2 R_rob apart along the arcs,
+    # as face_change_depth says (0 for the relative chord of at most 0.04 m, deviations 0.24 mm each).
+    rng = np.random.default_rng(11)
+    dt, rho, count = 0.1, 2 * R_ROB, 20_000
+    normals = face_normals(8)
+    wheels = rng.uniform(-0.2, 0.2, (2, count, 2))
+    v, omega = wheels.mean(axis=-1), (wheels[..., 1] - wheels[..., 0]) / 0.105
+    heading = rng.uniform(-np.pi, np.pi, (2, count))
+    angle, radius = rng.uniform(0, 2 * np.pi, count), rng.uniform(rho, rho / np.cos(np.pi / 8) + 0.04, count)
+    start_b = np.column_stack([np.zeros((count, 2)), heading[1]])
+    start_a = np.column_stack([radius * np.cos(angle), radius * np.sin(angle), heading[0]])
+    a = Paths(start_a, step(start_a, v[0], omega[0], dt)[:, :2], v[0], omega[0])
+    b = Paths(start_b, step(start_b, v[1], omega[1], dt)[:, :2], v[1], omega[1])
+    rel_start, rel_end = a.start[:, :2] - b.start[:, :2], a.end - b.end
+    outside = ((rel_start @ normals.T).max(axis=1) >= rho) & ((rel_end @ normals.T).max(axis=1) >= rho)
+    keep = np.flatnonzero(outside & (np.hypot(*rel_start.T) < rho + 0.03))
+    a, b = (Paths(*(f[keep] for f in p)) for p in (a, b))
+    least, remainder = _brute(a, b, dt)
+    length = np.hypot(*((a.end - b.end) - (a.start[:, :2] - b.start[:, :2])).T)
+    heights = deviation_bounds(a.v, a.omega, dt)[1] + deviation_bounds(b.v, b.omega, dt)[1]
+    assert len(keep) > 1000 and length.max() <= 0.04 + 1e-12 and heights.max() <= 2 * 0.2**2 / 0.21 * dt**2 / 8
+    assert np.all(least - remainder >= rho - face_change_depth(length, rho, 8) - heights - 1e-12)
+    # The corner cut plus both deviations stays 0.3 mm short of the corner's 9.06 mm beyond the disc.
+    assert np.all(0.5 * length * np.tan(np.pi / 8) + heights <= rho * (1 / np.cos(np.pi / 8) - 1) - 0.0003)
+    assert np.all(least - remainder >= rho)
