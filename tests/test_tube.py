@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cvxpy as cp
 import numpy as np
 import pytest
 
-from baselines.experiments.reference_paths import reference_paths
+from baselines.experiments.reference_paths import ReferencePaths, reference_paths
+from baselines.experiments.tube_diagnosis import robot_outcomes
 from baselines.reachable import reachable_set
 from baselines.tube import TubeMPC, TubeSettings
 from swarm_env.dynamics import disturbed_step, draw_noise
@@ -294,3 +296,44 @@ def test_references_stalled_face_to_face_yield_and_every_robot_reaches_its_goal(
     record = run_episode(TubeMPC(scenario), scenario, seed=0).record
     assert record["collisions"] == 0
     assert record["final_distance"][0] <= scenario.goal_tolerance
+
+
+def test_robot_outcomes_name_what_the_references_did_over_the_last_window():
+    # One obstacle at the origin: R_obs + R_rob + R_M = 0.705 m with R_M = 0.5, D_p = 6.8 mm.
+    robots = [
+        {"start": [-1.6, -1.6, 0.0], "goal": [1.5, 0.0]},
+        {"start": [1.2, 1.4, 0.0], "goal": [-1.5, 1.5]},
+        {"start": [-1.6, 1.0, 0.0], "goal": [-1.5, -1.5]},
+        {"start": [1.4, -1.6, 0.0], "goal": [0.0, -1.5]},
+    ]
+    scenario = _layout(robots, [(0.0, 0.0)])
+    steps, rate = 300, 0.0068
+    refs = np.zeros((steps, 4, 2))
+    refs[:, 0] = [0.705 + 0.005, 0.0]  # still, 5 mm off the obstacle's face
+    wiggle = 0.02 * np.sin(np.arange(steps) / 5.0)  # yields back and forth, 0.02 m each way
+    refs[:, 1] = np.stack([wiggle - 0.5, np.full(steps, 1.5)], axis=1)
+    refs[:, 2] = np.stack([np.full(steps, -1.5), np.linspace(0.0, -1.4, steps)], axis=1)  # 1.4 m closer
+    refs[:, 3] = [0.0, -1.49]
+    paths = ReferencePaths(
+        scenario="hand-made",
+        tube_radius=0.5,
+        goal_depth=[-1.0] * 4,
+        start_depth=[-1.0] * 4,
+        goals_apart=True,
+        target_offset=[0.0] * 4,
+        single_path=[True] * 4,
+        witness=True,
+        verdict="path",
+        reasons=[],
+    )
+    final = np.array([0.8, 1.0, 0.1, 0.01])
+    progress = np.array([0.0, 0.0, 1.4, 0.0])
+    outcomes = robot_outcomes(scenario, refs, final, progress, paths, rate)
+    assert outcomes == [
+        "stalled against an obstacle",
+        "moving without progress",
+        "approaching when the steps ran out",
+        "parked",
+    ]
+    far = dataclasses.replace(paths, target_offset=[0.06, 0.0, 0.0, 0.0])  # beyond the 5 cm tolerance
+    assert robot_outcomes(scenario, refs, final, progress, far, rate)[0] == "goal inside an inflated obstacle"

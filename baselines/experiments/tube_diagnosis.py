@@ -4,10 +4,10 @@ For every layout of the seed's tube experiment (``thesis`` and ``thesis_like:see
 no disturbance, seed 0, the scenario's 1500 steps) this decides with
 :func:`baselines.experiments.reference_paths.reference_paths` whether the references can reach
 their goals in the geometry inflated by ``R_M``, runs the tube once, and says per robot why it
-ended where it did, measured on its references: parked; its goal inside an inflated obstacle
-(no path); stalled (moved less than ``D_p`` over the last :data:`STALL_WINDOW` steps) against
-an obstacle's face or another reference; or still moving when the steps ran out. It writes
-``results/tube/diagnosis.json`` and ``results/tube/diagnosis.md``.
+ended where it did, measured on its references (:func:`robot_outcomes`): parked; its goal out
+of the reference's reach; approaching, moving without progress, or stalled against a face over
+the last :data:`STALL_WINDOW` steps. It writes ``results/tube/diagnosis.json`` and
+``results/tube/diagnosis.md``.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from baselines.experiments.reference_paths import ReferencePaths, reference_paths
+from baselines.guide import GeodesicGuide
 from baselines.tube import TubeMPC
 from swarm_env.evaluation.runner import run_episode
 from swarm_env.evaluation.stats import format_rate, wilson_interval
@@ -29,15 +30,18 @@ from swarm_env.scenario import Scenario, expand_scenarios, load_scenario
 
 #: Steps over which a reference that moved less than ``D_p`` in total counts as stalled.
 STALL_WINDOW = 200
+#: Fall of the geodesic distance to the goal over the window that counts as approaching (m):
+#: 10 % of what ``D_p = 6.8`` mm a step covers in :data:`STALL_WINDOW` steps.
+PROGRESS = 0.136
 
 
 def robot_outcomes(
     scenario: Scenario,
     references: np.ndarray,
     final_distance: np.ndarray,
+    progress: np.ndarray,
     paths: ReferencePaths,
     rate: float,
-    pair_rho: float,
     faces: int = 8,
 ) -> list[str]:
     """Why each robot ended where it did: ``parked`` or the cause measured on its references.
@@ -46,30 +50,40 @@ def robot_outcomes(
         scenario: the layout.
         references: ``(T, N, 2)`` the applied references of every step.
         final_distance: ``(N,)`` each robot's last distance to its goal.
+        progress: ``(N,)`` how much each reference's geodesic distance to its goal fell over
+            the last :data:`STALL_WINDOW` steps (m).
         paths: the layout's :func:`reference_paths`.
         rate: ``D_p``, the reference's largest step (m).
-        pair_rho: ``2 (R_rob + R_M)``.
         faces: the polytope faces of the QP's rows.
 
     Returns:
-        Per robot one of ``parked``; ``goal inside an inflated obstacle``; ``stalled against an
-        obstacle``; ``stalled against robot j (parked / moving)``; ``stalled`` (neither);
-        ``moving when the steps ran out``.
+        Per robot one of ``parked``; ``goal inside an inflated obstacle`` (its target more than
+        the goal tolerance from the goal); ``approaching when the steps ran out`` (its geodesic
+        distance fell by at least :data:`PROGRESS` over the window); ``moving without progress``
+        (moved at least ``D_p`` but did not approach: yielding back and forth);
+        ``stalled against robot j (parked / not parked)``, ``stalled against an obstacle`` or
+        ``stalled`` (a path shorter than ``D_p`` over the window: pressed on a face of the QP's
+        rows, or neither).
     """
     normals = face_normals(faces)
     last = references[-1]
-    window = references[max(len(references) - 1 - STALL_WINDOW, 0)]
-    moved = np.linalg.norm(last - window, axis=1)
-    parked = np.asarray(final_distance) <= scenario.goal_tolerance
+    # Path length over the window: a reference yielding back and forth ends where it began.
+    tail = references[max(len(references) - 1 - STALL_WINDOW, 0) :]
+    moved = np.linalg.norm(np.diff(tail, axis=0), axis=-1).sum(axis=0)
+    tolerance = scenario.goal_tolerance
+    parked = np.asarray(final_distance) <= tolerance
+    pair_rho = 2.0 * (scenario.robot.radius + paths.tube_radius)
     rho = scenario.obstacle_radii + scenario.robot.radius + paths.tube_radius
     out = []
     for i in range(scenario.n_robots):
         if parked[i]:
             out.append("parked")
-        elif paths.goal_depth[i] > 0:
+        elif paths.target_offset[i] > tolerance:
             out.append("goal inside an inflated obstacle")
-        elif moved[i] >= rate or len(references) <= STALL_WINDOW:
-            out.append("moving when the steps ran out")
+        elif progress[i] >= PROGRESS:
+            out.append("approaching when the steps ran out")
+        elif moved[i] >= rate:
+            out.append("moving without progress")
         else:
             obstacle = np.max((last[i] - scenario.obstacle_centers) @ normals.T, axis=1) - rho if len(rho) else []
             gaps = np.max((last[i] - last) @ normals.T, axis=1) - pair_rho
@@ -101,16 +115,29 @@ def diagnose(
         episode = run_episode(controller, scenario, seed=0)
         references = np.stack([o["references"] for o in episode.overlays])
         record = {k: v for k, v in episode.record.items() if k != "step_solve_ms"}
+        window = references[max(len(references) - 1 - STALL_WINDOW, 0)]
+        guide = controller.guide or GeodesicGuide(scenario, inflation=scenario.robot.radius + controller.tube_radius)
+        geodesic = guide.distance(np.stack([window, references[-1]], axis=1))  # (N, 2)
+        progress = geodesic[:, 0] - geodesic[:, 1]
         outcomes = robot_outcomes(
             scenario,
             references,
             np.asarray(record["final_distance"]),
+            progress,
             paths,
             controller.settings.reference_rate,
-            2.0 * (scenario.robot.radius + controller.tube_radius),
             controller.faces,
         )
-        rows.append({"scenario": name, **asdict(paths), "episode": record, "robots": outcomes})
+        rows.append(
+            {
+                "scenario": name,
+                **asdict(paths),
+                "episode": record,
+                "robots": outcomes,
+                "remaining_geodesic": geodesic[:, 1].round(3).tolist(),
+                "progress_last_window": progress.round(3).tolist(),
+            }
+        )
     return rows
 
 
@@ -123,7 +150,10 @@ def report(rows: list[dict[str, Any]]) -> str:
         "the references moving one at a time between rest spots in the inflated free space; *no path*: a",
         "necessary condition fails (the reason is given); *undecided*: neither. The episode: the tube,",
         "no disturbance, seed 0, the scenario's 1500 steps. Robots: why each one ended where it did,",
-        f"measured on its references (stalled: moved less than D_p over the last {STALL_WINDOW} steps).",
+        f"measured on its references over the last {STALL_WINDOW} steps: approaching (the geodesic distance",
+        f"to the goal fell by {PROGRESS} m or more), moving without progress (moved D_p or more but did not",
+        "approach), stalled (moved less than D_p in all). A layout without a path may still park: a robot",
+        "rests a few mm beside its reference, which stops at the obstacle's face near the goal.",
         "",
         "| layout | R_M paths | why not | success | parked step | robots |",
         "|---|---|---|---|---|---|",
