@@ -16,9 +16,9 @@ backwards for the robot, and a command's speed ``v`` is the robot's ``-v``. The 
 the same in both frames.
 
 **State.** A behaviour's twist is the command it issued last, as if actuated (navground's
-``assume_cmd_is_actuated``, its default, keeps that command as ``actuated_twist``), so one that relaxes
-its speed towards the optimal one (HL, social force) gets up to speed although the motion set
-cannot follow each command. Positions are the true ones at every step; a neighbour's velocity
+``assume_cmd_is_actuated``, its default, keeps that command as ``actuated_twist``), so one that
+relaxes its speed towards the optimal one (HL, social force) gets up to speed although the
+motion set cannot follow each command. Positions are the true ones at every step; a neighbour's velocity
 is its displacement over the last step divided by ``T`` (what a sensor measures, the
 disturbance included; zero at the first step).
 
@@ -26,8 +26,10 @@ disturbance included; zero at the first step).
 nearest the position the command reaches in one step along the exact unicycle arc. The heading
 is not compared: the motion set may turn one way only, and every heading is reached by spinning.
 Ties (within :data:`TIE_M`) go to the spinning motion, the safe one; among other tied motions,
-to the smallest heading error. A command that does not move (``|v| T`` below the tie) is
-therefore always a spin.
+to the smallest heading error. So a command that does not move is a spin, and so is one that
+moves less than about half a moving motion's step: for the thesis robot a straight command
+snaps to the backward arc only beyond ``|v| = |c|^2 / (2 |c_x| T) = 0.085`` m/s (``c`` the arc's
+one-step chord, ``a_1 / 2`` to within 0.1 %); slower commands spin.
 
 navground is imported with this module, which the registry imports only when one of these names
 is used: the package works without navground, ``swarm-eval --controller all`` leaves these out

@@ -2,6 +2,7 @@
 
 import importlib
 import importlib.util
+import json
 import math
 import sys
 
@@ -159,3 +160,26 @@ def test_continuous_lines_live_beside_the_evaluators(tmp_path):
     assert [line["key"] for line in read_lines(path)] == [snapped["key"], continuous["key"]]
     with pytest.raises(ValueError, match="wrapper"):
         run_continuous_task(EpisodeTask("orca", "thesis", "thesis", 0, wrapper="shield"))
+
+
+@needs_navground
+def test_swarm_peers_runs_three_actuations_and_resumes(tmp_path, capsys):
+    from baselines.experiments.peers import main as swarm_peers
+
+    out = tmp_path / "peers"
+    args = ["--out", str(out), "--scenario", "random:N=3,obstacles=1,seed=0..1", "--controllers", "orca,hl"]
+    args += ["--max-steps", "5", "--quiet"]
+    assert swarm_peers(args) == 0
+    lines = read_lines(out / "custom0.jsonl.gz")
+    # 2 layouts x 2 peers x 3 actuations, each episode 5 steps long
+    assert len(lines) == 12 and {line["steps"] for line in lines} == {5}
+    assert sorted(line.get("actuation", line["wrapper"] or "motions") for line in lines) == sorted(
+        ["motions", "shield", "continuous"] * 4
+    )
+    report = (out / "peers.md").read_text()
+    assert report.count("| orca |") == 3 and report.count("| hl |") == 3
+    assert swarm_peers(args) == 2  # lines there and no --resume: refused
+    assert "--resume" in capsys.readouterr().err
+    assert swarm_peers([*args, "--resume"]) == 0
+    runs = [json.loads(text) for text in (out / "runs.jsonl").read_text().splitlines()]
+    assert [run["conditions"]["custom0"]["episodes_run"] for run in runs] == [12, 0]

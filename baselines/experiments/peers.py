@@ -52,6 +52,11 @@ MULTIPLICATIVE = {"disturbance": "multiplicative", "distribution": "bounded", "m
 GAUSSIAN = {"disturbance": "multiplicative", "distribution": "gaussian", "magnitude": 0.4}
 #: The held-out layouts of the RL comparison (train/comparison.py), as a generator range.
 HELDOUT_FIRST = 1_000_000_000
+#: (condition, peer) cells left out, and why (the report prints the reason in their row).
+NOT_RUN = {
+    ("team24", "social-force"): "not run: navground's social force is pure Python, about 110 ms per team step at "
+    "N = 24 on this machine, so three actuations of 1500 steps take about 8 minutes per layout",
+}
 
 
 @dataclass(frozen=True)
@@ -65,9 +70,18 @@ class Condition:
     overrides: dict[str, Any] = field(default_factory=dict)
 
     def tasks(self, controllers: list[str], wrapper: str | None, max_steps: int | None) -> list[EpisodeTask]:
-        """The episodes of ``controllers`` on this condition, as ``swarm-eval`` builds them (same keys)."""
+        """The episodes of ``controllers`` on this condition, as ``swarm-eval`` builds them (same keys).
+
+        The cells of :data:`NOT_RUN` are left out.
+        """
         groups = [(self.scenario, expand_scenarios(self.scenario))]
-        return grid(controllers, groups, self.seeds, lambda _: {}, self.overrides, max_steps, wrapper)
+        chosen = [name for name in controllers if (self.key, name) not in NOT_RUN]
+        return grid(chosen, groups, self.seeds, lambda _: {}, self.overrides, max_steps, wrapper)
+
+    def keys(self, controllers: list[str], actuation: str, max_steps: int | None) -> set[str]:
+        """The line keys of ``actuation`` on this condition (what the report counts)."""
+        tasks = self.tasks(controllers, "shield" if actuation == "shield" else None, max_steps)
+        return {continuous_key(t) if actuation == "continuous" else t.key for t in tasks}
 
 
 def conditions(layouts: int, heldout: int, seeds: int, team12: int, team24: int) -> list[Condition]:
@@ -93,7 +107,7 @@ def conditions(layouts: int, heldout: int, seeds: int, team12: int, team24: int)
     for n, count in ((12, team12), (24, team24)):
         if count:
             out.append(
-                Condition(f"team{n}", f"{count} random layouts of {n} robots, {n // 6} obstacles",
+                Condition(f"team{n}", f"random layouts of {n} robots and {n // 6} obstacles ({count})",
                           f"random:N={n},obstacles={n // 6},seed=0..{count - 1}")
             )  # fmt: skip
     return out
@@ -170,7 +184,8 @@ def run(
         entry["load"] = [round(load, 2), round(os.getloadavg()[0], 2)]
         with (out / "runs.jsonl").open("a") as handle:
             handle.write(json.dumps(entry) + "\n")
-    return write_report(out, chosen, controllers, actuations)
+    expected = {c.key: set().union(*(c.keys(controllers, a, max_steps) for a in actuations)) for c in chosen}
+    return write_report(out, chosen, controllers, actuations, expected, NOT_RUN)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -181,9 +196,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--controllers", default=",".join(BEHAVIOURS), help="peers to run (default: %(default)s)")
     parser.add_argument("--actuations", default=",".join(ACTUATIONS), help="actuations to run (default: %(default)s)")
     parser.add_argument("--layouts", type=int, default=5, help="thesis-like layouts, 0 for none (default: 5)")
-    parser.add_argument("--heldout", type=int, default=20, help="held-out layouts (of 100), 0 for none (default: 20)")
+    parser.add_argument("--heldout", type=int, default=25, help="held-out layouts (of 100), 0 for none (default: 25)")
     parser.add_argument("--seeds", type=int, default=10, help="disturbance seeds on the thesis layout (default: 10)")
-    parser.add_argument("--team12", type=int, default=2, help="layouts of 12 robots (default: 2)")
+    parser.add_argument("--team12", type=int, default=1, help="layouts of 12 robots (default: 1)")
     parser.add_argument("--team24", type=int, default=1, help="layouts of 24 robots (default: 1)")
     parser.add_argument(
         "--scenario", action="append", help="run on these layouts instead of the standard conditions (repeatable)"
