@@ -3,20 +3,19 @@
 :class:`DistributedMPC`: one small problem per robot against its neighbours' plans, and a joint
 sub-problem of the exact engine for the robots of a standoff (:mod:`baselines.standoff`).
 
-Safety, the row of the table on the safety page (no collision, by the last check described
-under *Guarantees*; the joint sub-problem keeps the same constraints and passes the same check):
+No collision (the last check of *Guarantees*, which the joint sub-problem passes too), the safety page's row:
 
 | | no disturbance | bounded multiplicative | bounded additive | Gaussian, multiplicative | Gaussian, additive |
 |---|---|---|---|---|---|
 | ``distributed``, robust strategy | holds | holds | not guaranteed | holds within 3 sigma | not guaranteed |
 
-Under additive noise spinning drifts, so a spinning robot is displaced and the last check's
-argument fails: ``swarm-eval --controller distributed --strategy robust --scenario thesis crowd
---disturbance additive --magnitude 0.2 --seeds 0..4 --workers 1`` collides in 1/5 crowd episodes.
+Additive noise displaces spinning robots: ``swarm-eval --controller distributed --strategy robust --scenario
+thesis crowd --disturbance additive --magnitude 0.2 --seeds 0..4 --workers 1`` collides in 1/5 crowd episodes.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +30,7 @@ from baselines.standoff import Standoffs, solve_jointly
 from swarm_env.dynamics import step
 from swarm_env.evaluation.controller import SAFE_MOTION, Controller, Metric, Plan, build_settings
 from swarm_env.scenario import Scenario
-from swarm_env.validation import check_choice, check_int, check_number
+from swarm_env.validation import check_bool, check_choice, check_int, check_number
 
 #: The per-robot problem's strategy (the switching MPC whose cost and constraints each robot uses).
 STRATEGIES = {"nominal": NominalMPC, "robust": RobustMPC, "stochastic": StochasticMPC}
@@ -39,8 +38,9 @@ ROUNDS = ("sequential", "jacobi")
 #: Chunk sizes of a robot's cost-sorted candidates checked against its neighbours, the last one
 #: large enough for the whole table.
 _CHUNKS = (8, 64, MAX_SEQUENCES)
-#: Default :attr:`DistributedSettings.stall_steps` (see its justification in the module's measurements).
-STALL_STEPS = 100
+#: Defaults of :attr:`DistributedSettings.stall_steps` (measured: results/distributed) and ``joint_steps`` (1.7 m
+#: of travel at full speed, past any generated obstacle).
+STALL_STEPS, JOINT_STEPS = 100, 100
 
 
 @dataclass(frozen=True)
@@ -58,20 +58,25 @@ class DistributedSettings(StochasticSettings):
     disturbance_bound: float | None = None
     """D_M of the robust strategy: None from the scenario's disturbance; a number is the bound of the most displaced
     motion, spread as the disturbance kind says."""
-
     stall_steps: int = STALL_STEPS
-    """``K``: a robot not parked whose distance to its goal has not decreased for this many steps is stalled; with
-    a neighbour, it and its neighbours are solved jointly (a standoff); 0: never (the protocol alone)."""
+    """``K``: a robot not parked whose distance to its goal has not decreased for this many steps is stalled, and
+    solved jointly with its neighbours; 0: never (the protocol alone)."""
     stall_tolerance: float = 1e-4
     """Progress is a distance to the goal more than this below the distance at the robot's last progress (m)."""
-    joint_steps: int = 20
-    """Steps a standoff's robots are solved jointly once it is detected."""
+    joint_steps: int = JOINT_STEPS
+    """The longest a stalled robot and its neighbours stay in their joint sub-problem (steps); sooner once each
+    stalled robot of it has made progress."""
+    stall_terminal_cost: bool = True
+    """The joint sub-problem adds the geodesic terminal cost (terminal_weight, guide_inflation), which has no
+    minimum behind an obstacle, and a stalled robot without neighbours is a sub-problem of its own; False: the
+    per-robot costs alone, and only stalled robots with neighbours."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
         check_int("stall_steps", self.stall_steps, 0)
         check_number("stall_tolerance", self.stall_tolerance)
         check_int("joint_steps", self.joint_steps, 1)
+        check_bool("stall_terminal_cost", self.stall_terminal_cost)
         check_choice("strategy", self.strategy, tuple(STRATEGIES))
         check_choice("rounds", self.rounds, ROUNDS)
         if self.communication_radius is not None:
@@ -101,42 +106,36 @@ class DistributedMPC(Controller):
     neighbour's new plan re-solves against the current plans, in priority order; each re-solve
     removes that robot's conflicts without creating others, so the repair ends.
 
-    **Standoffs.** The shifted plan with its spinning tail is a feasible plan for each robot
-    (recursive feasibility, below), so robots never freeze for want of a plan; and the priority
-    order ages (robots that have not come closer to their goal for the longest solve first), so
-    a robot kept waiting gets the space. Neither leaves a *standoff*: robots blocking each other
-    where, given the others' plans, each robot's best sequence is to spin, in any order (two
-    robots 1 cm apart beside an obstacle in ``random:N=24,obstacles=6,seed=2`` from step 199 to
-    1,500 without it). So a robot not parked whose distance to its goal has not fallen by more
-    than ``stall_tolerance`` for ``stall_steps`` steps (``K``), and which has a neighbour, is in
-    a standoff; it and its neighbours are solved **jointly** by the exact engine
-    (:func:`baselines.standoff.solve_jointly`, the branch-and-bound of
-    :func:`baselines.search.solve`) for ``joint_steps`` steps, first in the step, against the
-    other neighbours' shifted plans; every other robot then solves against the joint plan in
-    the rounds. The joint problem is each robot's problem summed: the same stage costs, the same
-    (tightened) obstacle and pair constraints among the group and against the fixed plans; the
-    search spends at most ``node_limit`` nodes and stops at the ``time_limit`` guard (the
-    per-robot problems are one vectorised argmin each, with nothing to bound); a search ended
-    by a budget returns the best plan found (its all-spin incumbent at worst) and names the
-    step's status, one without a plan leaves the step to the protocol alone. The default ``K``
-    is measured on layouts of its own (``python -m baselines.experiments.deadlock``,
-    results/distributed): on generated layouts of 24 robots every robot of a parked episode had
-    gone at most 26 steps without progress in most layouts and up to 610 in a few, a deadlock
-    never ends. ``stall_steps = 0`` is the protocol alone, step for step; without a standoff the
-    detector changes nothing either. Episode records count ``standoffs`` (detections),
-    ``standoff_steps`` (steps with a joint sub-problem) and ``standoff_robots_max``.
+    **Stalls.** Shifted plans keep robots from freezing for want of a plan (recursive
+    feasibility, below), and the priority order ages (robots longest without progress solve
+    first). Neither leaves a *standoff*, where given the others' plans each robot's best move is
+    to spin in any order (two robots 1 cm apart beside an obstacle in
+    ``random:N=24,obstacles=6,seed=2``, steps 199 to 1,500), nor a robot alone in a local minimum
+    of its cost behind an obstacle. So a robot not parked whose distance to its goal has not
+    fallen by more than ``stall_tolerance`` for ``stall_steps`` steps (``K``) is *stalled*; it
+    and its neighbours are solved **jointly** by the exact engine
+    (:func:`baselines.standoff.solve_jointly`), first in the step, against the other
+    neighbours' shifted plans, with the geodesic terminal cost added (``stall_terminal_cost``),
+    until each stalled robot has made progress or for ``joint_steps`` steps at most; the other
+    robots then solve against the joint plan. The joint problem has every constraint of the
+    per-robot problems (obstacles; pairs among the group and against the fixed plans, tightened
+    alike). Its search spends at most ``node_limit`` nodes and stops at the ``time_limit`` guard
+    (the per-robot problems are one argmin each, nothing to bound): a budget that ends it gives
+    the best plan found and names the step's status; no plan at all leaves the step to the
+    protocol. ``stall_steps = 0`` is the protocol alone, step for step; a run without a stall is
+    the same with the detector on. Records count ``standoffs`` (detections), ``standoff_steps``
+    and ``standoff_robots_max``. The defaults are measured in results/distributed
+    (``python -m baselines.experiments.deadlock``).
 
-    **Where it still fails.** Progress is not guaranteed. The joint problem sees ``N_p`` steps:
-    where its optimum over the horizon is itself to wait (a standoff wider than the group, a
-    passage that opens only after more than ``N_p`` steps), the group waits, and after
-    ``joint_steps`` steps the protocol resumes and can return to the same standoff (a livelock,
-    detected again ``K`` steps later). Under the robust strategy's tightening a group in a tight
-    standoff may have no feasible plan but spinning, jointly too: the two robots above, started
-    where they stand, stay there under bounded multiplicative noise 0.4 with any ``K``
-    (``tests/test_distributed.py::test_a_tight_standoff_under_the_robust_tightening_stays_a_standoff``);
-    the centralised robust MPC has the same constraints. A robot stalled alone (a local minimum
-    of its own cost behind an obstacle) has no standoff to solve; the geodesic terminal cost
-    (``terminal_cost``) removes those minima. The evaluator's time-outs count what remains.
+    **Where it still fails.** Progress is not guaranteed. The joint problem sees ``N_p`` steps
+    and the terminal cost ignores the other robots: a group whose optimum is to wait (a passage
+    held by robots outside it) waits, and once the phase ends the protocol can return to the
+    same stall (a livelock, detected again ``K`` steps later). Without the terminal cost the
+    joint optimum itself can be to spin: the two robots above, started where they stand, under
+    bounded multiplicative noise 0.4 and the robust tightening, never move with
+    ``stall_terminal_cost = False`` and leave with it
+    (``tests/test_distributed.py::test_a_tight_standoff_under_the_robust_tightening_needs_the_terminal_cost``).
+    Time-outs count what remains.
 
     **Guarantees.** (i) *No collision, ever*, under no or bounded multiplicative disturbance
     with the robust strategy, when the robots start outside each other's polytopes and the
@@ -177,6 +176,7 @@ class DistributedMPC(Controller):
         contact = 2 * (problem.reach + step_reach) + problem.pair_rho / problem.cos_half + float(problem.pair_max.max())
         radius = self.settings.communication_radius
         self.communication_radius = contact if radius is None else radius
+        self._escape: SwitchingProblem | None = None  # the joint sub-problem's costs, with the terminal cost
         steps = self.settings.stall_steps
         self.standoffs = (
             Standoffs(
@@ -185,6 +185,7 @@ class DistributedMPC(Controller):
                 steps,
                 self.settings.stall_tolerance,
                 self.settings.joint_steps,
+                alone=self.settings.stall_terminal_cost,
             )
             if steps
             else None
@@ -270,7 +271,7 @@ class DistributedMPC(Controller):
                 problem,
                 group,
                 positions,
-                costs,
+                self._joint_costs(positions) if self.settings.stall_terminal_cost else costs,
                 feasible,
                 plans[fixed],
                 plan_positions[fixed],
@@ -317,6 +318,14 @@ class DistributedMPC(Controller):
                 "standoff_robots_max": Metric(len(group), "max", None),
             }
         return Plan(plans.copy(), cost, status, info=info)
+
+    def _joint_costs(self, positions: np.ndarray) -> np.ndarray:
+        """``(N, S)`` costs of the joint sub-problem: each robot's, plus the geodesic terminal cost."""
+        if self._escape is None:
+            # Built at the first stall only: the guide's Dijkstra takes seconds on a large arena.
+            settings = dataclasses.replace(self.settings, terminal_cost=True)
+            self._escape = self.problem if self.settings.terminal_cost else self._strategy(settings).problem
+        return self._escape.sequence_costs(positions)
 
     def _solve_one(
         self,

@@ -1,18 +1,23 @@
-"""Standoffs of the distributed MPC: who is stuck (:class:`StallDetector`), the way out (:func:`solve_jointly`).
+"""Stalled robots of the distributed MPC: who is stuck (:class:`StallDetector`), the way out (:func:`solve_jointly`).
 
-A standoff is a Nash point of the per-robot problems: given the others' plans each robot's best
-sequence makes no progress, although a joint plan of the robots concerned would. Priority
-reordering cannot leave it (each robot's answer to the others' plans is the same in any order),
-so the robots in it are solved as one problem by the exact engine
-(:func:`baselines.search.solve`), the robots around them held to their plans.
+Two ways to be stuck. A *standoff* is a Nash point of the per-robot problems: given the others'
+plans each robot's best sequence makes no progress, although a joint plan of the robots
+concerned would; priority reordering cannot leave it (each robot's answer to the others' plans
+is the same in any order). A robot *alone* behind an obstacle sits in a local minimum of its own
+cost. Both are left the same way: the robots concerned are solved as one problem by the exact
+engine (:func:`baselines.search.solve`), with the geodesic cost-to-go as terminal cost (which
+has no minimum behind an obstacle), the robots around them held to their plans.
 
 1. **Detection.** A robot is *stalled* once its distance to its goal has not fallen by more
    than ``tolerance`` below its distance at its last progress for ``steps`` steps while not
    parked (:class:`StallDetector`): slow but steady progress is progress, back and forth is not.
-2. **The group.** The stalled robots that have a neighbour, and those neighbours
-   (:func:`standoff_group`): a stalled robot alone is a local minimum of its own problem, which
-   solving it "jointly" with nobody leaves as it is.
-3. **The joint sub-problem.** The group's sequences are filtered by the pair constraints (10)
+2. **The group.** The stalled robots and their neighbours (:func:`standoff_group`). Without
+   the terminal cost, only the stalled robots that have a neighbour: solving a robot alone on
+   its own cost leaves its minimum as it is.
+3. **The phase.** The group stays together (:class:`Standoffs`) until each of its stalled
+   robots has made progress (come closer than where it stalled) or ``joint_steps`` steps have
+   passed; then those still stalled count afresh.
+4. **The joint sub-problem.** The group's sequences are filtered by the pair constraints (10)
    (tightened as the strategy says) against the neighbours' plans, then the group's joint
    optimum under its own pair constraints and the obstacle constraints is the exact engine's
    (:func:`solve_jointly`).
@@ -21,6 +26,7 @@ so the robots in it are solved as one problem by the exact engine
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -68,62 +74,103 @@ class StallDetector:
         self.reference[robots] = distance[robots]
 
 
+@dataclass
+class Phase:
+    """One detected standoff (or lone stalled robot) being solved jointly.
+
+    Attributes:
+        members: ``(G,)`` the robots solved jointly.
+        stalled: ``(A,)`` those that were stalled: the phase ends once each has made progress.
+        remaining: steps left before it ends anyway.
+        progressed: ``(A,)`` which of ``stalled`` have made progress (or parked) since it began.
+    """
+
+    members: np.ndarray
+    stalled: np.ndarray
+    remaining: int
+    progressed: np.ndarray
+
+
 class Standoffs:
-    """The robots solved jointly at each step: those of every standoff detected within the last ``joint_steps``.
+    """The robots solved jointly at each step: the members of every :class:`Phase` under way.
 
     Args:
         goals: ``(N, 2)`` the robots' goals.
         goal_tolerance: a robot within this distance of its goal is parked (m).
         stall_steps: ``K`` of the :class:`StallDetector`.
         tolerance: its least progress (m).
-        joint_steps: steps a detected standoff's robots stay in the joint sub-problem.
+        joint_steps: the longest a phase lasts (steps).
+        alone: whether a stalled robot without neighbours makes a phase of its own.
 
     Attributes:
         detector: the :class:`StallDetector`.
-        remaining: ``(N,)`` steps each robot is still solved jointly.
+        phases: the phases under way.
     """
 
     def __init__(
-        self, goals: np.ndarray, goal_tolerance: float, stall_steps: int, tolerance: float, joint_steps: int
+        self,
+        goals: np.ndarray,
+        goal_tolerance: float,
+        stall_steps: int,
+        tolerance: float,
+        joint_steps: int,
+        alone: bool,
     ) -> None:
-        self.goals, self.goal_tolerance = goals, goal_tolerance
+        self.goals, self.goal_tolerance, self.alone = goals, goal_tolerance, alone
         self.detector = StallDetector(stall_steps, tolerance)
         self.joint_steps = check_int("joint_steps", joint_steps, 1)
         self.reset()
 
     def reset(self) -> None:
-        """No robot stalled, none solved jointly."""
+        """No robot stalled, no phase."""
         self.detector.reset(len(self.goals))
-        self.remaining = np.zeros(len(self.goals), dtype=np.int64)
+        self.phases: list[Phase] = []
 
     def step(self, positions: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, bool]:
         """Count one step at ``positions`` ``(N, 2)`` with neighbourhood ``near`` ``(N, N)``.
 
         Returns:
-            The robots to solve jointly this step ``(G,)`` (increasing), and whether a standoff was detected now.
+            The robots to solve jointly this step ``(G,)`` (increasing), and whether a phase began now.
         """
         distance = np.linalg.norm(positions - self.goals, axis=-1)
-        stalled = self.detector.update(distance, distance <= self.goal_tolerance)
-        new = standoff_group(stalled & (self.remaining == 0), near)
-        self.remaining[new] = self.joint_steps
-        group = np.flatnonzero(self.remaining > 0)
-        self.remaining[group] -= 1
-        # Once its joint steps are over a robot counts afresh: K more steps without progress detect it again.
-        self.detector.forgive(group[self.remaining[group] == 0], distance)
-        return group, len(new) > 0
+        self.detector.update(distance, distance <= self.goal_tolerance)
+        going: list[Phase] = []
+        for phase in self.phases:
+            phase.progressed |= self.detector.waiting[phase.stalled] == 0
+            if phase.remaining > 0 and not phase.progressed.all():
+                going.append(phase)
+            else:
+                # Over: those still without progress count afresh, K more steps detect them again.
+                self.detector.forgive(phase.stalled[~phase.progressed], distance)
+        stalled = self.detector.waiting >= self.detector.steps  # after the forgiving
+        busy = np.zeros(len(distance), dtype=bool)
+        for phase in going:
+            busy[phase.members] = True
+        fresh = stalled & ~busy
+        members = standoff_group(fresh, near, self.alone)
+        if len(members):
+            engaged = fresh if self.alone else fresh & near.any(axis=1)
+            stuck = np.flatnonzero(engaged)
+            going.append(Phase(members, stuck, self.joint_steps, np.zeros(len(stuck), dtype=bool)))
+        for phase in going:
+            phase.remaining -= 1
+        self.phases = going
+        group = np.unique(np.concatenate([phase.members for phase in going])) if going else np.zeros(0, np.int64)
+        return group, len(members) > 0
 
 
-def standoff_group(stalled: np.ndarray, near: np.ndarray) -> np.ndarray:
-    """The robots of the standoffs: stalled robots with a neighbour, and their neighbours.
+def standoff_group(stalled: np.ndarray, near: np.ndarray, alone: bool = False) -> np.ndarray:
+    """The robots of the standoffs: stalled robots (with a neighbour, unless ``alone``) and their neighbours.
 
     Args:
         stalled: ``(N,)`` booleans.
         near: ``(N, N)`` symmetric neighbourhood (within the communication radius), ``False`` on the diagonal.
+        alone: whether a stalled robot without neighbours counts (a group of one).
 
     Returns:
-        ``(G,)`` robot indices, increasing (empty when no stalled robot has a neighbour).
+        ``(G,)`` robot indices, increasing (empty when no stalled robot counts).
     """
-    engaged = stalled & near.any(axis=1)
+    engaged = stalled if alone else stalled & near.any(axis=1)
     return np.flatnonzero(engaged | near[engaged].any(axis=0))
 
 

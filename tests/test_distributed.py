@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
 from baselines.distributed import DistributedMPC
-from baselines.standoff import StallDetector, solve_jointly, standoff_group
+from baselines.standoff import StallDetector, Standoffs, solve_jointly, standoff_group
 from swarm_env.evaluation.runner import run_episode
 from swarm_env.scenario import load_scenario, scenario_from_dict
 
@@ -137,6 +139,26 @@ def test_the_standoff_group_is_the_stalled_robots_with_a_neighbour_and_those_nei
     assert standoff_group(stalled, near).tolist() == [0, 1]  # robot 2 is a neighbour's neighbour only
     assert standoff_group(np.array([False, True, False, True, False, False]), near).tolist() == [0, 1, 2, 3, 4]
     assert standoff_group(np.zeros(6, dtype=bool), near).tolist() == []
+    assert standoff_group(stalled, near, alone=True).tolist() == [0, 1, 5]  # with the terminal cost, 5 on its own
+
+
+def test_a_phase_lasts_until_each_stalled_robot_progressed_or_joint_steps():
+    goals = np.zeros((3, 2))
+    near = np.zeros((3, 3), dtype=bool)
+    near[0, 1] = near[1, 0] = True
+    standoffs = Standoffs(goals, 0.05, stall_steps=2, tolerance=0.01, joint_steps=4, alone=False)
+    positions = np.array([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]])
+    groups = [standoffs.step(positions, near) for _ in range(3)]  # steps 0, 1 (waiting 1), 2 (waiting 2: stalled)
+    assert [g.tolist() for g, _ in groups] == [[], [], [0, 1]] and [new for _, new in groups] == [False, False, True]
+    assert standoffs.phases[0].stalled.tolist() == [0, 1]  # robot 2 is stalled too, but alone
+    positions[0, 0] = 0.9  # robot 0 progresses; robot 1 has not: the phase goes on
+    assert standoffs.step(positions, near)[0].tolist() == [0, 1]
+    positions[1, 0] = 1.9  # now both have: it ends, and nobody is stalled
+    assert standoffs.step(positions, near)[0].tolist() == []
+    # Without progress it ends after joint_steps steps, and the robots count afresh: K steps to detect them again.
+    standoffs.reset()
+    steps = [standoffs.step(positions, near)[0].tolist() for _ in range(10)]
+    assert steps == [[], [], [0, 1], [0, 1], [0, 1], [0, 1], [], [], [0, 1], [0, 1]]
 
 
 @pytest.mark.parametrize("rounds", ["sequential", "jacobi"])
@@ -152,9 +174,13 @@ def test_the_standoff_stays_without_detection_and_parks_with_it(rounds):
 
 
 @pytest.mark.slow
-def test_the_generated_layout_that_deadlocked_parks():
-    scenario = load_scenario("random:N=24,obstacles=6,seed=2")
+@pytest.mark.parametrize("seed", [2, 102])
+def test_generated_layouts_that_stall_park(seed):
+    # seed 2: a standoff of two robots; seed 102: a robot alone behind an obstacle (a group of one).
+    scenario = load_scenario(f"random:N=24,obstacles=6,seed={seed}")
+    alone = run_episode(DistributedMPC(scenario, stall_steps=0), scenario, 0).record
     record = run_episode(DistributedMPC(scenario), scenario, 0).record
+    assert not alone["success"]
     assert record["success"] and record["collisions"] == 0 and record["standoffs"] >= 1
 
 
@@ -210,13 +236,18 @@ def test_the_robust_strategy_with_standoffs_never_collides_under_bounded_disturb
     assert record["collisions"] == 0 and record["min_robot_clearance"] >= 0
 
 
-def test_a_tight_standoff_under_the_robust_tightening_stays_a_standoff():
-    # The counterexample of the docstring: 1 cm of room is less than one step's error ball under the robust
-    # margins, so spinning is every robot's only feasible plan, jointly too.
+@pytest.mark.parametrize("terminal_cost", [False, True])
+def test_a_tight_standoff_under_the_robust_tightening_needs_the_terminal_cost(terminal_cost):
+    # 1 cm of room under the robust margins: the joint optimum of the robots' own costs is to spin (the docstring's
+    # counterexample without stall_terminal_cost); the geodesic terminal cost makes a detour worth its cost.
     scenario = standoff_scenario(disturbance="multiplicative", distribution="bounded", magnitude=0.4)
-    record = run_episode(DistributedMPC(scenario, strategy="robust", stall_steps=20), scenario, 0, max_steps=300).record
+    ctrl = DistributedMPC(scenario, strategy="robust", stall_steps=20, stall_terminal_cost=terminal_cost)
+    record = run_episode(ctrl, scenario, 0, max_steps=300).record
     assert record["standoff_steps"] > 0 and record["collisions"] == 0
-    assert record["final_distance"] == pytest.approx([3.7507, 5.2829], abs=1e-4)
+    stuck = record["final_distance"] == pytest.approx([3.7507, 5.2829], abs=1e-4)
+    assert stuck != terminal_cost
+    if terminal_cost:
+        assert max(np.array([3.7507, 5.2829]) - record["final_distance"]) > 1.0
 
 
 @pytest.mark.parametrize(
@@ -226,5 +257,15 @@ def test_the_budget_binds_the_joint_search(settings, status):
     scenario = standoff_scenario()
     record = run_episode(DistributedMPC(scenario, stall_steps=5, **settings), scenario, 0, max_steps=60).record
     assert record["statuses"].get(status, 0) > 0
-    # Each budget ends the search at its first node with the all-spin incumbent: the standoff stays.
-    assert record["final_distance"] == pytest.approx([3.7507, 5.2829], abs=1e-4)
+    # At the standoff the two robots' own best sequences collide, so the search runs; its budget ends it at the
+    # first node, with the all-spin incumbent.
+    ctrl = DistributedMPC(scenario, **settings)
+    problem, poses = ctrl.problem, scenario.starts
+    positions = problem.predict(poses)
+    costs, feasible = problem.sequence_costs(positions), problem.obstacle_feasible(poses, positions)
+    deadline = time.perf_counter() + ctrl.settings.time_limit
+    empty = np.zeros((0, problem.horizon), dtype=np.int64)
+    args = (problem, np.array([0, 1]), positions, costs, feasible, empty, np.zeros((0, problem.horizon, 2)), deadline)
+    limited = solve_jointly(*args, ctrl.settings.node_limit)
+    assert limited.status == status and limited.choice.tolist() == [0, 0]
+    assert solve_jointly(*args[:-1], time.perf_counter() + 10.0).status == "optimal"
