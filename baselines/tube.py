@@ -394,10 +394,12 @@ class TubeMPC(Controller):
         status = "error"
         for solver in order:
             try:
-                # cvxpy warns on OPTIMAL_INACCURATE; the status below handles it, once per step
-                # it would only be noise in a long closed loop.
+                # cvxpy warns on OPTIMAL_INACCURATE, and numpy on the overflowing objective of
+                # a solve that failed; the status below handles both, once per step they would
+                # only be noise in a long closed loop.
                 with warnings.catch_warnings():
                     warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+                    warnings.filterwarnings("ignore", message="overflow encountered", category=RuntimeWarning)
                     if solver == "clarabel":
                         self.problem.solve(solver=cp.CLARABEL)
                     else:
