@@ -183,3 +183,23 @@ def test_swarm_peers_runs_three_actuations_and_resumes(tmp_path, capsys):
     assert swarm_peers([*args, "--resume"]) == 0
     runs = [json.loads(text) for text in (out / "runs.jsonl").read_text().splitlines()]
     assert [run["conditions"]["custom0"]["episodes_run"] for run in runs] == [12, 0]
+
+
+@needs_navground
+def test_the_continuous_loop_steps_as_the_env_does_under_disturbance(thesis, monkeypatch):
+    # Commands equal to motion 1 for every robot: the continuous reference must then give the
+    # env's own trajectory under the same seed (same dynamics, same disturbance draws).
+    from baselines.peers import NavgroundTeam
+    from swarm_env.parking_v0 import parallel_env
+
+    scenario = thesis.with_overrides(disturbance="multiplicative", distribution="bounded", magnitude=0.4)
+    arc = np.array([scenario.robot.v[1], scenario.robot.omega[1]])
+    monkeypatch.setattr(NavgroundTeam, "commands", lambda self, poses: np.tile(arc, (len(poses), 1)))
+    _, trajectory = run_continuous_episode("ORCA", scenario, PeerSettings(), seed=3, max_steps=150)
+    env = parallel_env(scenario, collision="continue", max_steps=150)
+    env.reset(seed=3)
+    poses = [env.poses]
+    while env.agents:
+        env.step({agent: 1 for agent in env.agents})
+        poses.append(env.poses)
+    np.testing.assert_allclose(trajectory, np.stack(poses), rtol=0, atol=1e-12)
