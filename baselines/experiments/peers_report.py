@@ -56,14 +56,19 @@ def _snap_error(lines: list[dict[str, Any]]) -> str:
     return f"{1e3 * float(np.mean(values)):.1f}" if values else "—"
 
 
-def condition_table(lines: list[dict[str, Any]], controllers: list[str], actuations: list[str]) -> list[str]:
-    """The markdown rows of one condition."""
+def condition_table(
+    lines: list[dict[str, Any]], controllers: list[str], actuations: list[str], not_run: dict[str, str]
+) -> list[str]:
+    """The markdown rows of one condition; ``not_run``: peer -> why it has no row here."""
     rows = [
         "| peer | actuation | success | collisions | median parked step [95 % CI] | min robot clr (m) "
         "| min obstacle clr (m) | snap error (mm) | ms/step median | ms/step p95 |",
         "|" + "---|" * 10,
     ]
     for name in controllers:
+        if name in not_run:
+            rows.append(f"| {name} | all | {not_run[name]} |" + " |" * 7)
+            continue
         for actuation in actuations:
             chosen = [line for line in lines if line["controller"] == name and actuation_of(line) == actuation]
             if not chosen:
@@ -77,8 +82,24 @@ def condition_table(lines: list[dict[str, Any]], controllers: list[str], actuati
     return rows
 
 
-def write_report(out: Path, chosen: list[_Condition], controllers: list[str], actuations: list[str]) -> Path:
-    """Write ``out/peers.md`` from ``out/<condition>.jsonl.gz``; its path."""
+def write_report(
+    out: Path,
+    chosen: list[_Condition],
+    controllers: list[str],
+    actuations: list[str],
+    expected: dict[str, set[str]],
+    not_run: dict[tuple[str, str], str],
+) -> Path:
+    """Write ``out/peers.md`` from ``out/<condition>.jsonl.gz``; its path.
+
+    Args:
+        out: the folder of the lines and the report.
+        chosen: the conditions, in the report's order.
+        controllers: the peers, in each table's order.
+        actuations: the actuations, in each peer's order.
+        expected: condition key -> the keys of its lines to count (a file may hold more, from a larger run).
+        not_run: (condition key, peer) -> why that cell was not run.
+    """
     text = [
         "# navground's behaviours on our layouts: snapped to the motions, shielded, continuous",
         "",
@@ -94,11 +115,13 @@ def write_report(out: Path, chosen: list[_Condition], controllers: list[str], ac
         "for the whole team, plus the snapping, plus the shield where there is one), not the env's step.",
     ]
     for condition in chosen:
-        lines = read_lines(out / f"{condition.key}.jsonl.gz")
+        keys = expected[condition.key]
+        lines = [line for line in read_lines(out / f"{condition.key}.jsonl.gz") if line["key"] in keys]
         if not lines:
             continue
+        skipped = {peer: why for (key, peer), why in not_run.items() if key == condition.key}
         text += ["", f"## {condition.text}", "", f"`{condition.scenario}`", ""]
-        text += condition_table(lines, controllers, actuations)
+        text += condition_table(lines, controllers, actuations, skipped)
     path = out / "peers.md"
     path.write_text("\n".join(text) + "\n")
     return path
