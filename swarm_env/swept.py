@@ -227,28 +227,43 @@ def swept_minimum(
     return best
 
 
+def _pick(paths: Paths, index: np.ndarray) -> Paths:
+    """The paths ``index`` of ``paths``."""
+    return Paths(*(field[index] for field in paths))
+
+
 def _relative(a: Paths, b: Paths, pair: np.ndarray, fractions: np.ndarray, dt: float) -> np.ndarray:
     """``p_a - p_b`` of the pairs ``pair`` at ``fractions`` ``(Q, S)``: ``(Q, S, 2)``."""
-    pick = [Paths(*(field[pair] for field in paths)) for paths in (a, b)]
-    return pick[0].at(fractions, dt) - pick[1].at(fractions, dt)
+    return _pick(a, pair).at(fractions, dt) - _pick(b, pair).at(fractions, dt)
 
 
 def dips_below(a: Paths, b: Paths, reach: np.ndarray, dt: float, ends: np.ndarray) -> np.ndarray:
     """``(P,)`` bool: whether the clearance of each pair comes below zero within the step although ``ends >= 0``.
 
-    The bound of :func:`path_bounds` settles almost every pair; :func:`swept_minimum` (with
-    ``ceiling = 0``) the rest, so a ``True`` is a sample of the exact paths with a negative
-    clearance, and a ``False`` a certificate that the clearance stays above ``-tolerance``.
+    Three tests, each on the pairs the one before leaves open: the chord's least distance less
+    both trapezoids' heights (a few array operations), the bound of :func:`path_bounds`, and
+    :func:`swept_minimum` (with ``ceiling = 0``). So a ``True`` is a sample of the exact paths
+    with a negative clearance, and a ``False`` a certificate that the clearance stays above
+    ``-tolerance``.
 
     Args:
         a, b, reach, dt: as for :func:`swept_minimum`.
         ends: ``(P,)`` the lesser clearance at the two ends, each ``>= 0``.
     """
-    dips = path_bounds(a, b, dt) - reach < 0.0
+    start = a.start[:, :2] - b.start[:, :2]
+    delta = (a.end - b.end) - start
+    heights = deviation_bounds(a.v, a.omega, dt)[1] + deviation_bounds(b.v, b.omega, dt)[1]
+    along = -(start[:, 0] * delta[:, 0] + start[:, 1] * delta[:, 1])
+    square = delta[:, 0] * delta[:, 0] + delta[:, 1] * delta[:, 1]
+    t = np.clip(along / np.where(square > 0.0, square, 1.0), 0.0, 1.0)  # the chord's point nearest the origin
+    dips = np.hypot(start[:, 0] + t * delta[:, 0], start[:, 1] + t * delta[:, 1]) - heights - reach < 0.0
     if dips.any():
         index = np.flatnonzero(dips)
-        pick = [Paths(*(field[index] for field in paths)) for paths in (a, b)]
-        dips[index] = swept_minimum(*pick, reach[index], dt, ends=ends[index], ceiling=0.0) < 0.0
+        dips[index] = path_bounds(_pick(a, index), _pick(b, index), dt) - reach[index] < 0.0
+    if dips.any():
+        index = np.flatnonzero(dips)
+        found = swept_minimum(_pick(a, index), _pick(b, index), reach[index], dt, ends=ends[index], ceiling=0.0)
+        dips[index] = found < 0.0
     return dips
 
 
@@ -293,14 +308,14 @@ def swept_min_clearances(
     i, e = np.nonzero(np.isfinite(after))
     ceiling = least[i, (e >= n).astype(np.int64)]
     own = Paths(start[i], end[i], np.asarray(step.v, dtype=np.float64)[i], np.asarray(step.omega, dtype=np.float64)[i])
-    other = Paths(*(field[e] for field in _entities(start, end, step, centers)))
+    other = _pick(_entities(start, end, step, centers), e)
     reach = np.concatenate([np.full(n, 2.0 * robot_radius), radii + robot_radius])[e]
     ends = np.minimum(before[i, e], after[i, e])
     bound = path_bounds(own, other, dt) - reach
     refine = np.flatnonzero((bound < ends - tolerance) & (bound < ceiling - tolerance))
     if len(refine):
-        pick = [Paths(*(field[refine] for field in paths)) for paths in (own, other)]
-        found = swept_minimum(*pick, reach[refine], dt, ends=ends[refine], ceiling=ceiling[refine], tolerance=tolerance)
+        pair = _pick(own, refine), _pick(other, refine)
+        found = swept_minimum(*pair, reach[refine], dt, ends=ends[refine], ceiling=ceiling[refine], tolerance=tolerance)
         dip = found < ends[refine]  # an inner sample closer than both ends
         result[i[refine][dip], e[refine][dip]] = found[dip]
     robot_min = result[:, :n].min(axis=1) if n > 1 else np.full(n, np.inf)

@@ -48,6 +48,22 @@ class SweptCollisions:
         self.noisy = scenario.disturbance.active
         self.threshold = np.array(2.0 * (chord + self.deviation))  # 0-d: compared at every step
 
+    def threshold_of(self, poses: np.ndarray, step: StepMotion) -> np.ndarray:
+        """The end clearance from which no pair can have come below zero within ``step`` (0-d)."""
+        if not self.noisy:
+            return self.threshold
+        # (coordinate views: contiguous in the simulator's layout)
+        moved = np.hypot(poses[..., 0] - step.start[..., 0], poses[..., 1] - step.start[..., 1])
+        return 2.0 * (moved.max() + self.deviation)
+
+    def far(self, poses: np.ndarray, step: StepMotion, clearance: np.ndarray) -> bool:
+        """Whether every pair ends farther apart than ``step`` could close: then no collision at all, sampled or swept.
+
+        The usual case, settled by one comparison and one count (which also stand for the
+        sampled test: every clearance is then positive).
+        """
+        return not np.count_nonzero(clearance < self.threshold_of(poses, step))
+
     def __call__(self, poses: np.ndarray, step: StepMotion, clearance: np.ndarray, collided: np.ndarray) -> np.ndarray:
         """``collided`` ``(B, N)`` with the pairs that came below zero within the step while clear at both of its ends.
 
@@ -57,13 +73,10 @@ class SweptCollisions:
             clearance: ``(B, N, N + K)`` the sampled clearances at the end (robots, then obstacles).
             collided: ``(B, N)`` the sampled collisions at the end (returned unchanged, or a new array).
         """
-        threshold, start = self.threshold, step.start
-        if self.noisy:  # (coordinate views: contiguous in the simulator's layout)
-            moved = np.hypot(poses[..., 0] - start[..., 0], poses[..., 1] - start[..., 1])
-            threshold = 2.0 * (moved.max() + self.deviation)
-        near = clearance < threshold
+        start = step.start
+        near = clearance < self.threshold_of(poses, step)
         count = np.count_nonzero(near)
-        # The usual cases: no pair close enough to have dipped, or only pairs in collision at the end.
+        # No pair close enough to have dipped, or only pairs in collision at the end.
         if not count or count == np.count_nonzero(clearance < _ZERO):
             return collided
         n = self.n

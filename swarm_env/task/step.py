@@ -274,12 +274,15 @@ class Task:
         to_goal = self._goals_t - positions  # (2, B, N): x and y rows
         distance = np.hypot(to_goal[0], to_goal[1])
         clearance = self._clearances()
-        if self._small:
-            collided = _any_last(clearance < _ZERO)
+        if step is not None and self._swept.far(poses, step, clearance):
+            collided = np.zeros(self._shape, dtype=bool)
         else:
-            collided = _min_last(clearance) < _ZERO
-        if step is not None:
-            collided = self._swept(poses, step, clearance, collided)
+            if self._small:
+                collided = _any_last(clearance < _ZERO)
+            else:
+                collided = _min_last(clearance) < _ZERO
+            if step is not None:
+                collided = self._swept(poses, step, clearance, collided)
         return Measurements(to_goal, distance, clearance, distance <= self._tolerance, collided)
 
     def observe(self, poses: np.ndarray, m: Measurements) -> np.ndarray:
