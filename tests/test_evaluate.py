@@ -1,5 +1,6 @@
 """The closed-loop runner, its metrics and the swarm-eval command."""
 
+import importlib.util
 import json
 import subprocess
 import sys
@@ -183,6 +184,8 @@ def test_controller_lists_expand_all_once_in_order():
 
     # every registered controller that takes no argument (ppo:PATH and the other loaders are not in 'all')
     ours = ["cbf", "distributed", "greedy", "nominal", "random", "robust", "stochastic", "tube"]
+    if importlib.util.find_spec("navground"):  # the peers extra adds navground's behaviours
+        ours = sorted([*ours, "hl", "hrvo", "orca", "social-force"])
     assert _controller_names("all") == ours
     assert _controller_names("tube,all,ppo:run/model.zip") == ["tube"] + ours[:-1] + ["ppo:run/model.zip"]
     with pytest.raises(ValueError, match="controller"):
