@@ -269,3 +269,14 @@ def test_the_budget_binds_the_joint_search(settings, status):
     limited = solve_jointly(*args, ctrl.settings.node_limit)
     assert limited.status == status and limited.choice.tolist() == [0, 0]
     assert solve_jointly(*args[:-1], time.perf_counter() + 10.0).status == "optimal"
+
+
+def test_the_deadlock_sweeps_hold_out_their_layouts():
+    from baselines.experiments import deadlock
+
+    measured, chosen = deadlock.measurement_tasks(), deadlock.choice_tasks()
+    assert len(measured) == 2 * 2 * 40 and len(chosen) == len(deadlock.CHOICES) * 2 * 10
+    # The defaults are chosen on layouts the measurement never sees, and neither uses the scaling study's seeds.
+    assert not {t.scenario for t in measured} & {t.scenario for t in chosen}
+    seeds = {int(t.scenario.rsplit("=", 1)[1]) for t in measured + chosen}
+    assert min(seeds) >= 100 and {t.settings.get("stall_steps") for t in measured} == {0, None}
