@@ -30,7 +30,7 @@ from swarm_env.scenario import Scenario, expand_scenarios, load_scenario
 
 #: Steps over which a reference that moved less than ``D_p`` in total counts as stalled.
 STALL_WINDOW = 200
-#: Fall of the geodesic distance to the goal over the window that counts as approaching (m):
+#: Improvement of the least geodesic distance to the goal that counts as approaching (m):
 #: 10 % of what ``D_p = 6.8`` mm a step covers in :data:`STALL_WINDOW` steps.
 PROGRESS = 0.136
 
@@ -50,16 +50,17 @@ def robot_outcomes(
         scenario: the layout.
         references: ``(T, N, 2)`` the applied references of every step.
         final_distance: ``(N,)`` each robot's last distance to its goal.
-        progress: ``(N,)`` how much each reference's geodesic distance to its goal fell over
-            the last :data:`STALL_WINDOW` steps (m).
+        progress: ``(N,)`` how much each reference's best geodesic distance to its goal
+            improved over the last :data:`STALL_WINDOW` steps (m): its least distance within the
+            window below its least distance before.
         paths: the layout's :func:`reference_paths`.
         rate: ``D_p``, the reference's largest step (m).
         faces: the polytope faces of the QP's rows.
 
     Returns:
         Per robot one of ``parked``; ``goal inside an inflated obstacle`` (its target more than
-        the goal tolerance from the goal); ``approaching when the steps ran out`` (its geodesic
-        distance fell by at least :data:`PROGRESS` over the window); ``moving without progress``
+        the goal tolerance from the goal); ``approaching when the steps ran out`` (its best
+        geodesic distance improved by at least :data:`PROGRESS` over the window); ``moving without progress``
         (moved at least ``D_p`` but did not approach: yielding back and forth);
         ``stalled against robot j (parked / not parked)``, ``stalled against an obstacle`` or
         ``stalled`` (a path shorter than ``D_p`` over the window: pressed on a face of the QP's
@@ -115,10 +116,11 @@ def diagnose(
         episode = run_episode(controller, scenario, seed=0)
         references = np.stack([o["references"] for o in episode.overlays])
         record = {k: v for k, v in episode.record.items() if k != "step_solve_ms"}
-        window = references[max(len(references) - 1 - STALL_WINDOW, 0)]
         guide = controller.guide or GeodesicGuide(scenario, inflation=scenario.robot.radius + controller.tube_radius)
-        geodesic = guide.distance(np.stack([window, references[-1]], axis=1))  # (N, 2)
-        progress = geodesic[:, 0] - geodesic[:, 1]
+        geodesic = guide.distance(np.swapaxes(references, 0, 1))  # (N, T)
+        # A new best over the window is progress; a reference yielding back and forth has none.
+        cut = max(geodesic.shape[1] - STALL_WINDOW, 1)
+        progress = geodesic[:, :cut].min(axis=1) - geodesic[:, cut:].min(axis=1, initial=np.inf)
         outcomes = robot_outcomes(
             scenario,
             references,
@@ -134,7 +136,7 @@ def diagnose(
                 **asdict(paths),
                 "episode": record,
                 "robots": outcomes,
-                "remaining_geodesic": geodesic[:, 1].round(3).tolist(),
+                "remaining_geodesic": geodesic[:, -1].round(3).tolist(),
                 "progress_last_window": progress.round(3).tolist(),
             }
         )
@@ -150,10 +152,11 @@ def report(rows: list[dict[str, Any]]) -> str:
         "the references moving one at a time between rest spots in the inflated free space; *no path*: a",
         "necessary condition fails (the reason is given); *undecided*: neither. The episode: the tube,",
         "no disturbance, seed 0, the scenario's 1500 steps. Robots: why each one ended where it did,",
-        f"measured on its references over the last {STALL_WINDOW} steps: approaching (the geodesic distance",
-        f"to the goal fell by {PROGRESS} m or more), moving without progress (moved D_p or more but did not",
-        "approach), stalled (moved less than D_p in all). A layout without a path may still park: a robot",
-        "rests a few mm beside its reference, which stops at the obstacle's face near the goal.",
+        f"measured on its references over the last {STALL_WINDOW} steps: approaching (a new least geodesic",
+        f"distance to the goal, {PROGRESS} m or more below the least before), moving without progress (moved",
+        "D_p or more in all, no such new least: yielding back and forth), stalled (moved less than D_p).",
+        "A layout without a path may still park: a robot rests a few mm beside its reference, which",
+        "stops at the obstacle's face near the goal.",
         "",
         "| layout | R_M paths | why not | success | parked step | robots |",
         "|---|---|---|---|---|---|",
