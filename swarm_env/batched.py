@@ -29,6 +29,7 @@ from swarm_env.dynamics import (
     wrap_angle,
 )
 from swarm_env.scenario import Scenario
+from swarm_env.swept import StepMotion
 from swarm_env.task import Measurements, Task, observation_space, resolve
 from swarm_env.validation import check_int
 
@@ -44,10 +45,12 @@ class Motions(NamedTuple):
     Attributes:
         factors: ``(2, 2, B, N)`` their :func:`swarm_env.dynamics.rotation_factors`.
         turn: ``(B, N)`` their heading change ``T omega``.
+        speeds: ``(2, B, N)`` their ``v`` and ``omega`` (the arcs the collision test follows).
     """
 
     factors: np.ndarray
     turn: np.ndarray
+    speeds: np.ndarray
 
 
 def _seed_list(
@@ -122,6 +125,7 @@ class BatchedParking:
         robot = self.scenario.robot
         increments = motion_increments(robot.v, robot.omega, self.scenario.dt)  # (M,) each
         self._factors, self._turns = rotation_factors(increments), increments.turn  # (2, 2, M), (M,)
+        self._speeds = np.stack([robot.v, robot.omega])  # (2, M)
         self._dt = np.array(self.scenario.dt)  # 0-d: a Python float is converted at every call
         self._n_motions = robot.n_motions
         self._max_steps = np.array(self.scenario.max_steps)  # 0-d: compared at every step
@@ -334,7 +338,9 @@ class BatchedParking:
 
     def motions(self, actions: np.ndarray) -> Motions:
         """The applied motions ``actions`` (valid indices, ``(B, N)``) in the forms :meth:`step_motions` takes."""
-        return Motions(self._factors.take(actions, axis=-1), self._turns.take(actions))
+        return Motions(
+            self._factors.take(actions, axis=-1), self._turns.take(actions), self._speeds.take(actions, axis=-1)
+        )
 
     def step_motions(
         self, motions: Motions
@@ -345,8 +351,10 @@ class BatchedParking:
         """
         task, poses = self.task, self.poses
         turn = motions.turn
+        # The step's start, for the collision test along the arcs; in the buffer's layout, so that
+        # its coordinates are contiguous like those of the poses.
+        before = self._stored.copy().transpose(1, 2, 0)
         if self._noisy:
-            before = poses.copy()
             self._stepper.advance(motions.factors, turn)  # the nominal step, in place
             moved = disturb(before, poses, turn, self._dt, self._disturbance, self._draw())
             np.copyto(self._stored, moved.transpose(2, 0, 1))
@@ -356,7 +364,7 @@ class BatchedParking:
         # the hundreds of radians a spinning robot accumulates) and the state readable.
         wrap_angle(self._headings, self._headings)
         self.episode_steps += self._one_step  # an array of ones: no scalar conversion
-        previous, m = self._measured, task.measure(poses)
+        previous, m = self._measured, task.measure(poses, StepMotion(before, motions.speeds[0], motions.speeds[1]))
         self._measured = m
         rewards = task.reward(previous, m)
         terminated, truncated, ended = task.episode_end(m, self.episode_steps, self._max_steps)

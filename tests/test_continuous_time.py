@@ -12,9 +12,11 @@ import numpy as np
 import pytest
 
 from baselines.shield import Shield
+from swarm_env.batched import BatchedParking
 from swarm_env.dynamics import step
 from swarm_env.geometry import face_normals, min_clearances, obstacle_clearances
 from swarm_env.masks import ActionMasker
+from swarm_env.parking_v0 import parallel_env
 from swarm_env.scenario import load_scenario
 from swarm_env.scenario.model import scenario_from_dict
 from swarm_env.swept import (
@@ -296,3 +298,15 @@ def test_octagon_constraints_at_both_instants_keep_the_arcs_clear_at_the_seeds_n
     # The corner cut plus both deviations stays 0.3 mm short of the corner's 9.06 mm beyond the disc.
     assert np.all(0.5 * length * np.tan(np.pi / 8) + heights <= rho * (1 / np.cos(np.pi / 8) - 1) - 0.0003)
     assert np.all(least - remainder >= rho)
+
+
+def test_the_env_counts_the_tunnel_and_the_sampled_clearances_miss_it() -> None:
+    env = parallel_env(_tunnel(TUNNEL), collision="continue")
+    env.reset(seed=0)
+    _, rewards, _, _, infos = env.step({agent: 1 for agent in env.agents})
+    assert all(info["collided"] for info in infos.values())
+    assert min_clearances(env.poses[:, :2], np.zeros((0, 2)), np.zeros(0), R_ROB)[0].min() > 0.04
+    sim = BatchedParking(_tunnel(TUNNEL), 2)
+    sim.reset(seed=0)
+    _, _, _, _, batch = sim.step(np.array([[1, 1], [0, 0]]))
+    assert batch["collided"].tolist() == [[True, True], [False, False]]

@@ -22,9 +22,10 @@ from tqdm.auto import tqdm
 
 from swarm_env.evaluation.controller import APPLIED_STATUSES, Controller, Metric, Plan
 from swarm_env.evaluation.report import build_result, round_or_none
-from swarm_env.geometry import face_normals, min_clearances, polytope_margin
+from swarm_env.geometry import face_normals, polytope_margin
 from swarm_env.parking_v0 import parallel_env
 from swarm_env.scenario import SAFE_MOTION, Scenario
+from swarm_env.swept import StepMotion, swept_min_clearances
 from swarm_env.validation import check_int
 
 
@@ -185,14 +186,20 @@ class _Meter:
         overlays = info.get("overlays", {})
         self.overlays.append({k: np.array(v) if isinstance(v, np.ndarray) else v for k, v in overlays.items()})
 
-    def step(self, poses: np.ndarray) -> None:
+    def step(self, before: np.ndarray, poses: np.ndarray, motions: np.ndarray, collided: bool) -> None:
+        """One step from ``before`` to ``poses`` ``(N, 3)`` under ``motions`` ``(N,)``; ``collided``: the env's flag."""
         sc = self.scenario
-        robot_clear, obstacle_clear = min_clearances(
-            poses[:, :2], sc.obstacle_centers, sc.obstacle_radii, sc.robot.radius
+        robot_clear, obstacle_clear = swept_min_clearances(
+            StepMotion(before, sc.robot.v[motions], sc.robot.omega[motions]),
+            poses[:, :2],
+            sc.dt,
+            sc.obstacle_centers,
+            sc.obstacle_radii,
+            sc.robot.radius,
         )
         self.min_robot = min(self.min_robot, float(robot_clear.min()))
         self.min_obstacle = min(self.min_obstacle, float(obstacle_clear.min()))
-        self.collisions += bool((robot_clear < 0).any() or (obstacle_clear < 0).any())
+        self.collisions += collided
         self.violations += int(constraint_violations(poses[:, :2], sc, self.faces).sum())
         self.robot_steps += sc.n_robots
 
@@ -258,9 +265,10 @@ def run_episode(
             failures.append({"step": len(trajectory) - 1, "reason": reason})
         meter.plan(plan)
         _, _, _, _, infos = env.step(actions)
-        poses = env.poses
+        before, poses = poses, env.poses
         trajectory.append(poses)
-        meter.step(poses)
+        motions = np.array([actions[a] for a in controller.agents])
+        meter.step(before, poses, motions, any(infos[a]["collided"] for a in controller.agents))
         parked = np.array([infos[a]["parked"] for a in controller.agents])
     record = _record(controller, seed, meter, poses, len(trajectory) - 1, bool(parked.all()))
     if failures:
