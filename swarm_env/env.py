@@ -107,8 +107,8 @@ class ParkingEnv(ParallelEnv):
     Checked after every step, for the whole team (no robot leaves ``agents`` mid-episode):
 
     - terminated when every robot is parked at the same step;
-    - terminated at the first collision (true geometry at the sampling instants, SPEC
-      section 3) when ``collision="terminate"`` (default); ``"continue"`` lets robots
+    - terminated at the first collision (true geometry, along the arcs of eq. (8) between
+      the sampling instants, SPEC sections 3 and 14) when ``collision="terminate"`` (default); ``"continue"`` lets robots
       overlap (no contact physics) and keeps penalising each step in collision;
     - truncated after ``max_steps`` steps (default ``scenario.max_steps``; 1500 for thesis).
 
