@@ -15,7 +15,6 @@ thesis crowd --disturbance additive --magnitude 0.2 --seeds 0..4 --workers 1`` c
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,11 +25,10 @@ import numpy as np
 from baselines.mpc import NominalMPC, RobustMPC, StochasticMPC, SwitchingMPC
 from baselines.problem import MAX_SEQUENCES, SwitchingProblem
 from baselines.settings import StochasticSettings
-from baselines.standoff import Standoffs, solve_jointly
-from baselines.strategies import Strategies
+from baselines.standoff import GuidedCosts, Standoffs, solve_jointly
 from swarm_env.dynamics import step
 from swarm_env.evaluation.controller import SAFE_MOTION, Controller, Metric, Plan, build_settings
-from swarm_env.scenario import Scenario, scenario_from_dict
+from swarm_env.scenario import Scenario
 from swarm_env.validation import check_bool, check_choice, check_int, check_number
 
 #: The per-robot problem's strategy (the switching MPC whose cost and constraints each robot uses).
@@ -177,7 +175,7 @@ class DistributedMPC(Controller):
         contact = 2 * (problem.reach + step_reach) + problem.pair_rho / problem.cos_half + float(problem.pair_max.max())
         radius = self.settings.communication_radius
         self.communication_radius = contact if radius is None else radius
-        self._escape: dict[int, SwitchingProblem] = {}  # robot -> its problem with the terminal cost
+        self._guided = GuidedCosts(self.scenario, problem, self.settings)
         steps = self.settings.stall_steps
         self.standoffs = (
             Standoffs(
@@ -272,7 +270,7 @@ class DistributedMPC(Controller):
                 problem,
                 group,
                 positions,
-                self._joint_costs(positions, costs, group) if self.settings.stall_terminal_cost else costs,
+                self._guided(positions, costs, group) if self.settings.stall_terminal_cost else costs,
                 feasible,
                 plans[fixed],
                 plan_positions[fixed],
@@ -319,25 +317,6 @@ class DistributedMPC(Controller):
                 "standoff_robots_max": Metric(len(group), "max", None),
             }
         return Plan(plans.copy(), cost, status, info=info)
-
-    def _joint_costs(self, positions: np.ndarray, costs: np.ndarray, group: np.ndarray) -> np.ndarray:
-        """``(N, S)`` costs of the joint sub-problem: ``costs`` with the geodesic terminal cost for the ``group``.
-
-        One problem per robot, each with the guide of its own goal alone (a Dijkstra per goal, as the full
-        guide computes it), built the first time the robot stalls: the whole team's takes a minute at N = 96.
-        """
-        if self.settings.terminal_cost:
-            return costs
-        joint, problem = costs.copy(), self.problem
-        for r in group.tolist():
-            if r not in self._escape:
-                raw = self.scenario.to_dict()
-                raw["robots"] = raw["robots"][r : r + 1]
-                settings = dataclasses.replace(self.settings, terminal_cost=True)
-                strategies = Strategies(problem.propagation, problem.stage_cost, problem.margin)
-                self._escape[r] = SwitchingProblem(scenario_from_dict(raw), settings, strategies, problem.sequences)
-            joint[r] = self._escape[r].sequence_costs(positions[r : r + 1])[0]
-        return joint
 
     def _solve_one(
         self,

@@ -20,11 +20,12 @@ has no minimum behind an obstacle), the robots around them held to their plans.
 4. **The joint sub-problem.** The group's sequences are filtered by the pair constraints (10)
    (tightened as the strategy says) against the neighbours' plans, then the group's joint
    optimum under its own pair constraints and the obstacle constraints is the exact engine's
-   (:func:`solve_jointly`).
+   (:func:`solve_jointly`), on the robots' costs plus the terminal cost (:class:`GuidedCosts`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -32,6 +33,9 @@ import numpy as np
 
 from baselines.problem import SwitchingProblem
 from baselines.search import Solution, solve
+from baselines.settings import SwitchingSettings
+from baselines.strategies import Strategies
+from swarm_env.scenario import Scenario, scenario_from_dict
 from swarm_env.validation import check_int, check_number
 
 
@@ -157,6 +161,40 @@ class Standoffs:
         self.phases = going
         group = np.unique(np.concatenate([phase.members for phase in going])) if going else np.zeros(0, np.int64)
         return group, len(members) > 0
+
+
+class GuidedCosts:
+    """Costs of the joint sub-problem: each robot's, plus the geodesic terminal cost of its goal.
+
+    One problem per robot, with the guide of its own goal alone (a Dijkstra per goal, as the team's guide
+    computes it, so the same costs bit for bit), built the first time the robot stalls: the whole team's guide
+    takes a minute at N = 96, one goal a fraction of a second.
+
+    Args:
+        scenario: the team's scenario.
+        problem: the per-robot problem (its strategies and sequence table are reused).
+        settings: its settings (``terminal_weight``, ``guide_inflation``); with ``terminal_cost`` on, the costs
+            have the terminal cost already.
+    """
+
+    def __init__(self, scenario: Scenario, problem: SwitchingProblem, settings: SwitchingSettings) -> None:
+        self.scenario, self.problem, self.settings = scenario, problem, settings
+        self.problems: dict[int, SwitchingProblem] = {}
+
+    def __call__(self, positions: np.ndarray, costs: np.ndarray, group: np.ndarray) -> np.ndarray:
+        """``(N, S)``: ``costs`` with the terminal cost added for the robots of ``group``."""
+        if self.settings.terminal_cost:
+            return costs
+        joint, problem = costs.copy(), self.problem
+        for r in group.tolist():
+            if r not in self.problems:
+                raw = self.scenario.to_dict()
+                raw["robots"] = raw["robots"][r : r + 1]
+                settings = dataclasses.replace(self.settings, terminal_cost=True)
+                strategies = Strategies(problem.propagation, problem.stage_cost, problem.margin)
+                self.problems[r] = SwitchingProblem(scenario_from_dict(raw), settings, strategies, problem.sequences)
+            joint[r] = self.problems[r].sequence_costs(positions[r : r + 1])[0]
+        return joint
 
 
 def standoff_group(stalled: np.ndarray, near: np.ndarray, alone: bool = False) -> np.ndarray:
