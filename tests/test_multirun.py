@@ -49,7 +49,9 @@ def test_report_counts_each_runs_episodes_from_its_lines(tmp_path):
         lines = [_line(k, k < ok, int(k == 99)) for k in range(100)]
         with gzip.open(folder / "heldout.jsonl.gz", "wt") as f:
             f.writelines(json.dumps(line) + "\n" for line in lines)
+        rounds = [{"robot_steps": 1500, "validation_success_rate": r} for r in (0.5, ok / 100)]
         record = {"settings": {"seed": seed}, "wall_time_s": 60.0, "timesteps_done": 3000, "expert_calls": 1000}
+        record["rounds"] = rounds
         (tmp_path / name / "settings.json").write_text(json.dumps(record))
     assert main(["--out", str(tmp_path), "--runs", "a", "b", "--conditions", "heldout", "--report-only"]) == 0
     text = (tmp_path / "RUNS.md").read_text()
@@ -57,3 +59,4 @@ def test_report_counts_each_runs_episodes_from_its_lines(tmp_path):
     assert "| b | 2 | 90 % [83, 94] (n = 100) / 1 % [0, 5] (n = 100)" in text
     # Two runs: the IQM of (0.97, 0.90) is their mean; resamples give 0.90, 0.935 or 0.97.
     assert "| all conditions | 0.935 [0.900, 0.970] |" in text
+    assert "(rounds.png)" in text and (tmp_path / "rounds.png").stat().st_size > 1000

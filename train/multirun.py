@@ -10,7 +10,8 @@ The report (``OUT/RUNS.md``) is computed from the lines alone: per run, success 
 rates with their Wilson 95 % interval (:func:`swarm_env.evaluation.stats.format_rate`); across
 runs, the interquartile mean (IQM, rliable's :func:`rliable.metrics.aggregate_iqm`) of the
 per-run success rates with a stratified-bootstrap 95 % interval (:func:`iqm_interval`), per
-condition and over all conditions; and each run's training cost from its ``settings.json``.
+condition and over all conditions; each run's training cost from its ``settings.json``; and,
+for DAgger runs, the validation success after each round (``OUT/rounds.png``).
 The bootstrap is written here, as rliable's ``StratifiedBootstrap`` does it (runs resampled
 with replacement within each condition, percentile interval), because ``rliable.library``
 imports ``arch``, whose 7.2 release does not import under pandas 3::
@@ -118,6 +119,31 @@ def report(runs: list[Path], conditions: list[str], title: str) -> str:
     )  # fmt: skip
 
 
+def plot_rounds(runs: list[Path], path: Path) -> bool:
+    """DAgger's validation success after each round against robot-steps: each run, and the mean with its range.
+
+    Returns whether a figure was written (runs without ``rounds`` in ``settings.json`` have no such curve).
+    """
+    curves = [json.loads((run / "settings.json").read_text()).get("rounds") for run in runs]
+    if not all(curves) or any("validation_success_rate" not in c[0] for c in curves):
+        return False
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    steps = np.cumsum([[entry["robot_steps"] for entry in curve] for curve in curves], axis=1)
+    rates = np.array([[entry["validation_success_rate"] for entry in curve] for curve in curves])
+    for run, x, y in zip(runs, steps, rates, strict=True):
+        ax.plot(x, y, lw=0.8, alpha=0.6, marker=".", label=run.name)
+    ax.fill_between(steps.mean(axis=0), rates.min(axis=0), rates.max(axis=0), alpha=0.2, label="range over runs")
+    ax.plot(steps.mean(axis=0), rates.mean(axis=0), color="k", lw=2, label="mean")
+    ax.set(xlabel="robot-steps (behaviour cloning, then DAgger rounds)", ylabel="validation success", ylim=(0, 1.02))
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return True
+
+
 def main(argv: list[str] | None = None) -> int:
     """Evaluate the runs' missing episodes (unless ``--report-only``), then write ``OUT/RUNS.md``."""
     parser = argparse.ArgumentParser(prog="python -m train.multirun", description=__doc__.splitlines()[0])
@@ -141,6 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.report_only:
         evaluate_runs(runs, args.controller, conditions, args.workers, args.quiet)
     text = report(runs, conditions, args.title)
+    if plot_rounds(runs, args.out / "rounds.png"):
+        text += "\n![validation success after each round](rounds.png)\n"
     (args.out / "RUNS.md").write_text(text)
     print(text)
     return 0
