@@ -19,7 +19,11 @@ The learner is the network of ``--algo maskable-ppo`` (a sb3-contrib MaskablePPO
 by all robots, same ``--net-arch`` and ``--goal-features``), so the run's ``DIR/model.zip``
 loads as ``maskable-ppo:DIR/model.zip`` in ``swarm-eval`` and seeds RL with
 ``swarm-train --algo maskable-ppo --init DIR/model.zip`` (or ``--algo ppo``:
-:func:`load_policy_weights`). Episodes come from :class:`train.curriculum.Curriculum`.
+:func:`load_policy_weights`). Episodes come from :class:`train.curriculum.Curriculum`, shaped by
+``--curriculum-robots``, ``--curriculum-max-obstacles``, ``--curriculum-mix`` and
+``--curriculum-disturbances`` (the arena is scaled per ``N``; ``--curriculum-arena`` belongs to
+the fixed-``N`` curriculum of ``--curriculum random``); ``--disturbance``, ``--distribution``
+and ``--magnitude``, when given, replace every episode's disturbance.
 
 Budget: ``--timesteps`` robot-steps of rollouts in all, split evenly over the ``R + 1`` rounds;
 the record (``DIR/settings.json``) gives the wall time, robot-steps and expert calls (one joint
