@@ -9,8 +9,13 @@ No collision (the last check of *Guarantees*, which the joint sub-problem passes
 |---|---|---|---|---|---|
 | ``distributed``, robust strategy | holds | holds | not guaranteed | holds within 3 sigma | not guaranteed |
 
-Additive noise displaces spinning robots: ``swarm-eval --controller distributed --strategy robust --scenario
-thesis crowd --disturbance additive --magnitude 0.2 --seeds 0..4 --workers 1`` collides in 1/5 crowd episodes.
+Each cell holds at the sampling instants. Between them, along the arcs, not always, even without noise:
+in ``swarm-eval --controller distributed --scenario 'random:N=24,obstacles=8,seed=125' --workers 1`` (and with
+``--stall-steps 0``) robots 2 and 6 end step 723 on a face of each other's octagon, their discs 0.02 mm apart,
+and the moving robot's arc, 0.12 mm off its chord, takes the discs into contact in between (the env's swept
+clearance -0.0 m, a collision). Additive noise displaces spinning robots: ``swarm-eval --controller distributed
+--strategy robust --scenario thesis crowd --disturbance additive --magnitude 0.2 --seeds 0..4 --workers 1``
+collides in 1/5 crowd episodes.
 """
 
 from __future__ import annotations
