@@ -152,6 +152,7 @@ class PPOController(Controller):
             self.settings_class, self.name, self.scenario, {"model": label, "deterministic": deterministic, **settings}
         )
         self.model = load_model(model, self.algorithm)
+        self.model.policy.set_training_mode(False)  # as model.predict sets it
         saved = getattr(self.model, "swarm_task", None) or {}
         self.task_settings = TaskSettings(**{k: saved[k] for k in OBSERVATION_FIELDS if k in saved})
         self.task = Task(self.scenario, self.task_settings, 1)
@@ -195,13 +196,19 @@ class PPOController(Controller):
                 f"{self.name}: {self.settings.model!r}: the observation of robots {bad.tolist()} is not finite "
                 f"({value}) at poses {np.asarray(poses)[bad[0]].tolist()}"
             )
+        # model.predict's own steps, with the logits checked between them: torch checks a distribution's
+        # arguments only while its validation is on, and importing torchrl turns it off for the process.
+        policy = self.model.policy
+        tensor, _ = policy.obs_to_tensor(obs)
         try:
-            with one_torch_thread():
-                actions, _ = self.model.predict(
-                    obs, deterministic=self.settings.deterministic, **self.predict_kwargs(poses)
-                )
-        except ValueError as err:  # torch's check of the distribution: name what it found in words
+            with one_torch_thread(), torch.no_grad():
+                distribution = policy.get_distribution(tensor, **self.predict_kwargs(poses))
+                finite = bool(torch.isfinite(distribution.distribution.logits).all())
+                actions = distribution.get_actions(deterministic=self.settings.deterministic).numpy()
+        except ValueError as err:  # torch's check of the distribution, where it is on: name what it found in words
             raise self._logits_error(obs) or err from None
+        if not finite:
+            raise self._logits_error(obs) or ValueError(f"{self.name}: {self.settings.model!r}: non-finite logits")
         cost = float(np.sum((np.asarray(poses)[:, :2] - self.scenario.goals) ** 2))
         return Plan(np.asarray(actions, dtype=np.int64).reshape(-1, 1), cost, "feasible")
 
