@@ -15,6 +15,9 @@ from typing import Any
 import numpy as np
 
 _NUMBER_TYPES = (int, float, np.integer, np.floating)
+#: Values one range ``A..B`` (or ``--episodes``) may stand for: a sweep of more is several sweeps
+#: appended to one results file, and a list of a billion seeds would fill the memory first.
+MAX_RANGE = 100_000
 
 
 @contextmanager
@@ -24,6 +27,12 @@ def errors_from(owner: str) -> Iterator[None]:
         yield
     except ValueError as err:
         raise ValueError(f"{owner}: {err}") from None
+
+
+def key_name(key: Any) -> str:
+    """A table key as a message shows it: as written when it prints on one line as itself, else quoted (``'\\n'``)."""
+    text = str(key)
+    return text if text and text.isprintable() and text.strip() == text and "." not in text else repr(text)
 
 
 def _got(value: Any) -> str:
@@ -98,7 +107,7 @@ def check_table(
     prefix = f"{name}." if name else ""
     for key in value:
         if key not in allowed:
-            raise ValueError(f"{prefix}{key}: unknown key; allowed keys are {sorted(allowed)}")
+            raise ValueError(f"{prefix}{key_name(key)}: unknown key; allowed keys are {sorted(allowed)}")
     for key in required:
         if key not in value:
             raise ValueError(f"{prefix}{key}: missing field")
@@ -157,7 +166,10 @@ def is_range(text: str) -> bool:
 
 
 def parse_int_range(name: str, text: str, low: int = 0) -> range:
-    """An inclusive integer range ``"A..B"`` (``A <= B``, both ``>= low``); ``"A"`` alone is ``A..A``."""
+    """An inclusive integer range ``"A..B"`` (``A <= B``, both ``>= low``, at most :data:`MAX_RANGE` values).
+
+    ``"A"`` alone is ``A..A``.
+    """
     first, sep, last = text.partition("..")
     if not sep:
         value = parse_int(name, text, low)
@@ -167,4 +179,12 @@ def parse_int_range(name: str, text: str, low: int = 0) -> range:
     start, stop = parse_int(name, first, low), parse_int(name, last, low)
     if start > stop:
         raise ValueError(f"{name}: empty range, the start {start} is above the end {stop}, got {text!r}")
+    check_count(name, stop - start + 1)
     return range(start, stop + 1)
+
+
+def check_count(name: str, count: int) -> int:
+    """A number of values to run (a range's length, ``--episodes``): at most :data:`MAX_RANGE`."""
+    if count > MAX_RANGE:
+        raise ValueError(f"{name}: at most {MAX_RANGE} values in one sweep, got {count}; split it into several")
+    return count

@@ -209,8 +209,15 @@ def test_random_names_load_and_bad_names_fail():
     np.testing.assert_array_equal(s.goals, random_scenario(6, 3, seed=4).goals)
     with pytest.raises(ValueError, match="'robots=3'"):
         load_scenario("random:robots=3")
-    with pytest.raises(ValueError, match="could not place"):
+    # 40 discs of radius 0.055 + 0.3 / 2 in the 1 - 0.11 m square grown by that radius: at most 11 by area
+    with pytest.raises(
+        ValueError, match=r"n_robots: 40 do not fit a 1 m arena with spacing 0.3 m \(at most 11 by area\)"
+    ):
         random_scenario(40, 4, seed=0, arena_size=1.0)
+    with pytest.raises(ValueError, match="could not place 8 robots and 4 obstacles in a 2.0 m arena"):
+        random_scenario(8, 4, seed=0, arena_size=2.0)  # room by area (36 robots), but sampling finds none
+    with pytest.raises(ValueError, match="n_robots: at most 2000"):
+        load_scenario("random:N=10000000")
     with pytest.raises(ValueError, match="n_robots"):
         random_scenario(0)
 

@@ -18,6 +18,7 @@ import argparse
 import dataclasses
 import json
 import sys
+import typing
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +37,7 @@ from swarm_env.evaluation.runner import describe_disturbance, run_episode
 from swarm_env.evaluation.sweep import EpisodeTask, build, default_workers, grid, run_sweep
 from swarm_env.noise import distribution_names
 from swarm_env.scenario import expand_scenarios, load_scenario
-from swarm_env.validation import check_int, parse_int_range
+from swarm_env.validation import check_count, check_int, parse_int_range
 
 
 def _settings_classes(names: list[str]) -> tuple[dict[str, type], list[str]]:
@@ -123,6 +124,13 @@ def _all_controllers() -> list[str]:
     return names
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line: its usage lists every settings flag, tens of lines."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser(controllers: list[str] | None = None) -> tuple[argparse.ArgumentParser, dict[str, list[str]]]:
     """The ``swarm-eval`` parser, with the settings flags of ``controllers`` (``None``: every registered one).
 
@@ -130,7 +138,7 @@ def build_parser(controllers: list[str] | None = None) -> tuple[argparse.Argumen
         ``(parser, owners)``: owners maps each setting flag to the controllers that declare it.
     """
     registered = controller_names()
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="swarm-eval",
         description="Evaluate a parking controller in closed loop and write the swarm-eval/1 JSON.",
         epilog=f"registered controllers (entry points, group {GROUP!r}): {', '.join(registered)}",
@@ -269,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
 def seed_range(args: argparse.Namespace) -> list[int]:
     """The seeds of the sweep: ``--seeds A..B`` (inclusive) or ``--seed S --episodes N``."""
     if args.seeds is None:
-        check_int("episodes", args.episodes, 1)
+        check_count("episodes", check_int("episodes", args.episodes, 1))
         return list(range(check_int("seed", args.seed, 0), args.seed + args.episodes))
     if args.episodes != 1 or args.seed != 0:
         raise ValueError("seeds: give either --seeds A..B or --seed/--episodes, not both")
@@ -308,6 +316,14 @@ def _plan(args: argparse.Namespace, owners: dict[str, list[str]]) -> tuple[list[
 def _run(args: argparse.Namespace, owners: dict[str, list[str]]) -> int:
     if args.resume and args.results is None:
         raise ValueError("resume: needs --results FILE.jsonl to resume from")
+    for name in ("json", "plot", "results"):
+        path = getattr(args, name)
+        if path is not None and "\0" in str(path):
+            raise ValueError(f"{name}: {str(path)!r}: a file name cannot hold a null byte")
+        if path is not None and name != "results" and path.is_dir():  # results: the sweep says so, as a library call
+            raise ValueError(f"{name}: {str(path)!r} is a directory, expected a file name")
+    if args.plot is not None and args.plot.suffix:
+        _check_figure_format(args.plot)
     tasks, heads = _plan(args, owners)
     lines = run_sweep(
         tasks,
@@ -333,6 +349,17 @@ def _run(args: argparse.Namespace, owners: dict[str, list[str]]) -> int:
         args.json.write_text(json.dumps(payload, indent=2) + "\n")
     print(format_table(results))
     return 0
+
+
+def _check_figure_format(path: Path) -> None:
+    """A ``--plot`` file name whose extension matplotlib can write, checked before any episode runs."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    formats = FigureCanvasBase.get_supported_filetypes()
+    if path.suffix[1:].lower() not in formats:
+        raise ValueError(
+            f"plot: {str(path)!r}: unknown figure format {path.suffix!r}; expected one of {sorted(formats)}"
+        )
 
 
 def _plot(path: Path, several: bool, name: str, group: str, controller: Any, tasks: list[EpisodeTask]) -> None:

@@ -29,6 +29,7 @@ from swarm_env.validation import (
     check_tables,
     check_vector,
     errors_from,
+    key_name,
 )
 
 _TOP_KEYS = {
@@ -46,6 +47,13 @@ _TOP_KEYS = {
 }
 _REQUIRED_TOP = ("name", "dt", "max_steps", "goal_tolerance", "robot", "robots")
 _ROBOT_KEYS = ("radius", "wheel_base", "wheel_radius", "v_max", "motions")
+#: Longest episode a scenario may ask for: 10^6 steps are 28 hours at the thesis's 0.1 s.
+MAX_STEPS = 1_000_000
+#: Largest magnitude of a length (m), a speed (m/s), a pose entry or a disturbance a scenario may hold:
+#: observations are float32, whose resolution at 10^5 m is 8 mm, half a thesis robot's step.
+MAX_MAGNITUDE = 1e5
+#: Shortest largest displacement of one step ``a_1 T`` (m) of a robot that moves at all: the unit of progress.
+MIN_STEP = 1e-12
 #: Defaults of the ``[disturbance]`` keys, those of :class:`Disturbance`.
 _DISTURBANCE_DEFAULTS = {f.name: f.default for f in dataclasses.fields(Disturbance)}
 _DISTURBANCE_KEYS = tuple(_DISTURBANCE_DEFAULTS)
@@ -205,12 +213,30 @@ def scenario_from_dict(raw: dict[str, Any], source: str = "<dict>") -> Scenario:
         description = check_string("description", raw.get("description", ""))
         dt = check_number("dt", raw["dt"], positive=True)
         max_steps = check_int("max_steps", raw["max_steps"], 1)
+        if max_steps > MAX_STEPS:
+            raise ValueError(f"max_steps: at most {MAX_STEPS}, got {max_steps}")
         goal_tolerance = check_number("goal_tolerance", raw["goal_tolerance"], positive=True)
         robot = _read_robot(raw["robot"])
         starts, goals = _read_robots(raw["robots"])
         centers, radii = _read_obstacles(raw.get("obstacles", []))
         disturbance = _read_disturbance(raw.get("disturbance", {}))
         controllers = _read_controllers(raw.get("controllers", {}))
+        arena = _read_arena(raw["arena"]) if "arena" in raw else None
+        _check_magnitudes(
+            {"dt": dt, "goal_tolerance": goal_tolerance, "arena": arena or ()}
+            | {f"robot.{k}": getattr(robot, k) for k in ("radius", "wheel_base", "wheel_radius", "v_max")}
+            | {f"robots[{i}].start": s for i, s in enumerate(starts)}
+            | {f"robots[{i}].goal": g for i, g in enumerate(goals)}
+            | {f"obstacles[{j}].center": c for j, c in enumerate(centers)}
+            | {f"obstacles[{j}].radius": r for j, r in enumerate(radii)}
+            | {f"disturbance.{k}": getattr(disturbance, k) for k in ("magnitude", "heading")}
+        )
+        step = robot.max_speed * dt
+        if robot.max_speed > 0 and not step > MIN_STEP:  # the progress reward is in units of this step
+            raise ValueError(
+                f"dt: {dt:g} s at the fastest motion's {robot.max_speed:g} m/s moves a robot {step:g} m per step, "
+                f"below {MIN_STEP:g} m (robot.v_max or dt too small)"
+            )
         _check_layout(starts, goals, centers, radii, robot.radius)
         return Scenario(
             name=name,
@@ -223,7 +249,7 @@ def scenario_from_dict(raw: dict[str, Any], source: str = "<dict>") -> Scenario:
             obstacle_centers=centers,
             obstacle_radii=radii,
             disturbance=disturbance,
-            arena=_read_arena(raw["arena"]) if "arena" in raw else _bounding_arena(starts, goals, centers, radii),
+            arena=arena or _bounding_arena(starts, goals, centers, radii),
             controllers=controllers,
             description=description,
             source=source,
@@ -303,7 +329,7 @@ def _read_controllers(raw: Any) -> dict[str, dict[str, Any]]:
     controllers = {}
     for name, settings in raw.items():
         if not isinstance(settings, dict):
-            raise ValueError(f"controllers.{name}: expected a table of settings, got {settings!r}")
+            raise ValueError(f"controllers.{key_name(name)}: expected a table of settings, got {settings!r}")
         controllers[name] = dict(settings)
     return controllers
 
@@ -316,6 +342,18 @@ def _read_arena(raw: Any) -> tuple[float, float, float, float]:
             f"arena: expected [xmin, xmax, ymin, ymax] with xmin < xmax and ymin < ymax, got {[xmin, xmax, ymin, ymax]}"
         )
     return (xmin, xmax, ymin, ymax)
+
+
+def _check_magnitudes(values: dict[str, Any]) -> None:
+    """Every number at most :data:`MAX_MAGNITUDE` in absolute value (``values``: field -> number or numbers)."""
+    for name, value in values.items():
+        numbers = np.atleast_1d(np.asarray(value, dtype=np.float64))
+        big = np.flatnonzero(np.abs(numbers) > MAX_MAGNITUDE)
+        if big.size:
+            raise ValueError(
+                f"{name}: at most {MAX_MAGNITUDE:g} in magnitude, got {numbers[big[0]]:g} "
+                "(beyond, the float32 observations lose precision or overflow)"
+            )
 
 
 def _check_layout(starts: np.ndarray, goals: np.ndarray, centers: np.ndarray, radii: np.ndarray, radius: float) -> None:

@@ -52,6 +52,7 @@ def random_scenario(
     rng = np.random.default_rng(seed)
     half = arena_size / 2.0
     r_rob = template["robot"]["radius"]
+    _check_room(n_robots, n_obstacles, arena_size, r_rob, min_spacing, lo_r)
     for _attempt in range(200):
         layout = _draw_layout(rng, n_robots, n_obstacles, half, r_rob, min_spacing, (lo_r, hi_r))
         if layout is not None:
@@ -75,6 +76,45 @@ def random_scenario(
         controllers={},
     )
     return scenario_from_dict(template, source=template["name"])
+
+
+#: Positions one rejection-sampling attempt draws at most for the starts (and again for the goals).
+MAX_DRAWS = 2000
+#: Densest packing of equal discs in the plane, ``pi / (2 sqrt 3)``.
+_PACKING = math.pi / (2 * math.sqrt(3))
+
+
+def _check_room(n_robots: int, n_obstacles: int, arena: float, r_rob: float, spacing: float, r_low: float) -> None:
+    """Refuse at once a request no attempt can meet, which rejection sampling would only give up on after minutes.
+
+    Each bound is a necessary condition, so no layout that the sampler could find is refused:
+    at most :data:`MAX_DRAWS` robots (one draw places one); starts ``2 r + s`` apart are discs
+    of radius ``r + s/2`` that pack into the arena grown by that radius at most at the densest
+    packing of discs (obstacles alike, in the inner 70 % of the arena, with their smallest
+    radius); and an obstacle's clearance ``r_obs + r + s`` must fit inside the arena's diagonal.
+
+    Raises:
+        ValueError: the first bound the request breaks, with the numbers.
+    """
+    with errors_from("random_scenario"):
+        if n_robots > MAX_DRAWS or n_obstacles > MAX_DRAWS:
+            field, count = ("n_robots", n_robots) if n_robots > MAX_DRAWS else ("n_obstacles", n_obstacles)
+            raise ValueError(f"{field}: at most {MAX_DRAWS} (the draws of one layout attempt), got {count}")
+        for field, count, side, radius in (
+            ("n_robots", n_robots, max(arena - 2 * r_rob, 0.0), r_rob + spacing / 2),
+            ("n_obstacles", n_obstacles, 1.4 * arena / 2, r_low + r_rob + spacing / 2),
+        ):
+            grown = side / radius + 2  # the grown side in radii: no overflow, whatever the sizes
+            room = _PACKING / math.pi * grown * grown
+            if count > 1 and count > room:
+                raise ValueError(
+                    f"{field}: {count} do not fit a {arena:g} m arena with spacing {spacing:g} m "
+                    f"(at most {math.floor(room)} by area); use a larger arena or a smaller spacing"
+                )
+        if n_obstacles and r_low + r_rob + spacing > math.sqrt(2) * arena:
+            raise ValueError(
+                f"min_spacing: {spacing:g} m from every obstacle cannot be kept anywhere in a {arena:g} m arena"
+            )
 
 
 def default_arena_size(n_robots: int) -> float:
@@ -122,9 +162,9 @@ def _draw_points(
     r_rob: float,
     min_spacing: float,
 ) -> list[np.ndarray]:
-    """Up to ``count`` positions (2000 draws at most) clear of the obstacles and of each other."""
+    """Up to ``count`` positions (:data:`MAX_DRAWS` draws at most) clear of the obstacles and of each other."""
     chosen: list[np.ndarray] = []
-    for _ in range(2000):
+    for _ in range(MAX_DRAWS):
         if len(chosen) == count:
             break
         p = rng.uniform(-half + r_rob, half - r_rob, 2)

@@ -10,12 +10,15 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from swarm_env.scenario import Scenario, load_scenario
+from swarm_env.scenario.model import MAX_STEPS
 from swarm_env.task.fields import NEIGHBOR_FIELDS, OBSTACLE_FIELDS, OWN_FIELDS, Field
 from swarm_env.validation import check_bool, check_choice, check_int, check_number
 
 #: Keyword overrides forwarded to :meth:`Scenario.with_overrides`.
 SCENARIO_OVERRIDES = ("max_steps", "dt", "goal_tolerance", "disturbance", "distribution", "magnitude", "heading")
 COLLISION_MODES = ("terminate", "continue")
+#: Most neighbour (or obstacle) slots of an observation: 4 numbers each, padded beyond the team.
+MAX_SLOTS = 1000
 
 
 @dataclass(frozen=True)
@@ -50,7 +53,8 @@ class TaskSettings:
         check_choice("collision", self.collision, COLLISION_MODES)
         check_bool("action_mask", self.action_mask)
         for name in ("n_neighbors", "n_obstacles_observed"):
-            check_int(name, getattr(self, name), 0)
+            if check_int(name, getattr(self, name), 0) > MAX_SLOTS:
+                raise ValueError(f"{name}: at most {MAX_SLOTS} observation slots, got {getattr(self, name)}")
         for name in ("progress_weight", "park_bonus", "time_penalty", "collision_penalty"):
             check_number(name, getattr(self, name))
 
@@ -97,7 +101,9 @@ def resolve(scenario: str | Scenario, where: str, overrides: dict[str, Any]) -> 
     if "max_cycles" in overrides:
         if "max_steps" in overrides:
             raise ValueError(f"{where}: give max_steps or its alias max_cycles, not both")
-        scenario_kw["max_steps"] = overrides["max_cycles"]
+        cycles = scenario_kw["max_steps"] = check_int("max_cycles (max_steps)", overrides["max_cycles"], 1)
+        if cycles > MAX_STEPS:
+            raise ValueError(f"max_cycles (max_steps): at most {MAX_STEPS}, got {cycles}")
     resolved = base.with_overrides(**scenario_kw) if scenario_kw else base
     settings = TaskSettings(**{k: v for k, v in overrides.items() if k in _SETTING_NAMES})
     return resolved, settings
