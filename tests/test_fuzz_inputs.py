@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
 from swarm_env.evaluation.cli import main as swarm_eval
@@ -30,8 +30,9 @@ from swarm_env.parking_v0 import parallel_env
 from swarm_env.scenario import load_scenario, scenario_from_dict
 from swarm_env.validation import key_name
 
-#: Examples per property; the six properties take about 30-60 s together on one core.
-EXAMPLES = 150
+#: Examples per property (the command line: CLI_EXAMPLES); the six take about 30-60 s together on one core.
+EXAMPLES = 400
+CLI_EXAMPLES = 200
 FUZZ = settings(
     max_examples=EXAMPLES,
     deadline=None,
@@ -172,10 +173,19 @@ def _toml(value: Any) -> str:
     if isinstance(value, float):
         return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf") if math.isinf(value) else repr(value)
     if isinstance(value, str):
-        return '"' + "".join(c if c.isprintable() and c not in '"\\' else f"\\u{ord(c):04x}" for c in value) + '"'
+        return '"' + "".join(c if c.isprintable() and c not in '"\\' else f"\\U{ord(c):08x}" for c in value) + '"'
     if isinstance(value, list):
         return "[" + ", ".join(_toml(v) for v in value) + "]"
     return "{" + ", ".join(f"{_toml(str(k))} = {_toml(v)}" for k, v in value.items()) + "}"
+
+
+def _surrogates(value: Any) -> bool:
+    """Whether a lone surrogate (U+D800..U+DFFF) occurs in a key or string of ``value``."""
+    if isinstance(value, str):
+        return any(0xD800 <= ord(c) <= 0xDFFF for c in value)
+    if isinstance(value, dict):
+        return any(_surrogates(k) or _surrogates(v) for k, v in value.items())
+    return isinstance(value, list) and any(_surrogates(v) for v in value)
 
 
 def _toml_file(raw: dict[str, Any]) -> str:
@@ -188,6 +198,7 @@ def broken_files(draw: st.DrawFn) -> tuple[bytes, set[str]]:
     kind = draw(st.sampled_from(["table", "table", "cut", "splice", "bytes"]))
     if kind == "table":
         raw, path = draw(broken_scenarios())
+        assume(not _surrogates(raw))  # a lone surrogate is no Unicode scalar value: TOML cannot write it
         return _toml_file(raw).encode(), _names_for(path) | {"file"}
     text = THESIS_TOML
     if kind == "cut":
@@ -333,7 +344,7 @@ def _flag_names(flag: str) -> set[str]:
     return {flag, bare, bare.replace("-", "_"), bare.replace("-", "_").removeprefix("shield_")}
 
 
-@settings(FUZZ, max_examples=EXAMPLES)
+@settings(FUZZ, max_examples=CLI_EXAMPLES)
 @given(st.lists(st.tuples(st.sampled_from(FLAGS), FLAG_VALUES), min_size=1, max_size=2), st.booleans())
 def test_bad_command_line_values_end_in_one_line_naming_the_flag(tmp_path_factory, given_flags, shield):
     argv = list(BASE) + (["--shield"] if shield else [])
@@ -354,7 +365,8 @@ def test_bad_command_line_values_end_in_one_line_naming_the_flag(tmp_path_factor
         return
     assert code in (1, 2), (argv, code, err.getvalue())
     assert len(lines) == 1 and lines[0].startswith("swarm-eval: error: "), (argv, err.getvalue())
-    names = set().union(*(_flag_names(f) for f, _ in given_flags)) | {"scenario", "controller", "results"}
+    # "model": the setting that ppo:PATH fills (a --controller value names its file)
+    names = set().union(*(_flag_names(f) for f, _ in given_flags)) | {"scenario", "controller", "results", "model"}
     _one_line_naming(lines[0], names)
 
 
