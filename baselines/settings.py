@@ -13,6 +13,9 @@ from typing import Literal
 from baselines.strategies import QUANTILES
 from swarm_env.validation import check_bool, check_choice, check_int, check_number, check_per_motion, check_probability
 
+#: Longest prediction horizon a setting accepts (steps): far beyond any useful look-ahead (the
+#: MPCs enumerate M^(N_p / b) sequences per robot; the shield checks H steps per proposal).
+MAX_HORIZON = 1000
 #: Stage costs the robust MPC can run with (:class:`RobustSettings`).
 ROBUST_COSTS = ("worst_case", "nominal")
 #: Default :attr:`SwitchingSettings.node_limit`. Measured with no budget binding: the most nodes
@@ -56,6 +59,8 @@ class SwitchingSettings:
 
     def __post_init__(self) -> None:
         check_int("horizon", self.horizon, 1)
+        if self.horizon > MAX_HORIZON:  # a longer look-ahead only spends memory and minutes
+            raise ValueError(f"horizon: at most {MAX_HORIZON} steps, got {self.horizon}")
         check_int("faces", self.faces, 3)
         check_int("blocking", self.blocking, 1)
         if self.blocking > self.horizon:

@@ -88,6 +88,7 @@ from baselines.search import Solution, components, solve
 from baselines.settings import SwitchingSettings
 from baselines.strategies import BallMargin, BallPropagation, StageCost, Strategies, per_motion
 from swarm_env.evaluation.controller import APPLIED_STATUSES, SAFE_MOTION, Controller, Metric, Plan, build_settings
+from swarm_env.evaluation.runner import plan_problem
 from swarm_env.scenario import Scenario, load_scenario
 from swarm_env.swept import chord_lower_bound, deviation_bounds
 from swarm_env.validation import check_per_motion
@@ -350,6 +351,10 @@ class ShieldedController(Controller):
             proposal = self.inner.plan(poses)
         except Exception as err:  # noqa: BLE001 - a failed proposal is shielded, not passed through
             self.stats.errors.append(f"{type(err).__name__}: {err}")
+            proposal = Plan.fallback(len(poses), status="error")
+        problem = plan_problem(proposal, len(poses), self.scenario.robot.n_motions)
+        if problem is not None:  # motions the env cannot apply are a failed proposal, recorded as one
+            self.stats.errors.append(problem)
             proposal = Plan.fallback(len(poses), status="error")
         failed = proposal.status not in APPLIED_STATUSES
         probabilities = getattr(self.inner, "probabilities", None)

@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pytest
 from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
@@ -370,11 +369,6 @@ def test_bad_command_line_values_end_in_one_line_naming_the_flag(tmp_path_factor
     _one_line_naming(lines[0], names)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the shield's horizon has no upper bound (baselines' settings): 10^7 steps run for minutes, 2^63 - 1 "
-    "fails inside numpy without naming the field",
-)
 def test_a_huge_shield_horizon_is_refused_naming_it(capsys):
     code = swarm_eval([*BASE, "--shield", "--shield-horizon", str(2**63 - 1)])
     assert code == 2 and "horizon" in capsys.readouterr().err
