@@ -42,8 +42,9 @@ ROUNDS = ("sequential", "jacobi")
 #: Chunk sizes of a robot's cost-sorted candidates checked against its neighbours, the last one
 #: large enough for the whole table.
 _CHUNKS = (8, 64, MAX_SEQUENCES)
-#: Defaults of :attr:`DistributedSettings.stall_steps` (measured: results/distributed) and ``joint_steps`` (1.7 m
-#: of travel at full speed, past any generated obstacle).
+#: Defaults of :attr:`DistributedSettings.stall_steps` (results/distributed, its own layouts: K = 30, 100 and 300
+#: all succeed on 20/20, the protocol alone 18/20; 30 starts twice the phases, 300 parks later) and ``joint_steps``
+#: (1.7 m of travel at full speed, past any generated obstacle).
 STALL_STEPS, JOINT_STEPS = 100, 100
 
 

@@ -101,7 +101,7 @@ def report(out: Path) -> str:
     held = _lines(out / "episodes.jsonl.gz", measurement_tasks())
     nominal = _lines(out / "nominal.jsonl.gz", centralised_tasks(held))
     text = [
-        "# Standoffs of the distributed MPC",
+        "# Stalled robots of the distributed MPC",
         "",
         "Written by `python -m baselines.experiments.deadlock` from the episode lines in this folder.",
         "Generated layouts of 24 robots, the generator's default arena, no disturbance, one episode each,",
@@ -148,41 +148,38 @@ def _paired(held: list[dict[str, Any]], nominal: list[dict[str, Any]]) -> list[s
     text = [
         "## Layout by layout",
         "",
-        f"- parked by the joint sub-problem, not by the protocol alone: {len(fixed)} of {len(both)}"
-        + (f" ({', '.join(_seed(n) for n in fixed)})" if fixed else ""),
-        f"- parked by the protocol alone, not with the joint sub-problem: {len(broken)}"
+        f"- a success with the joint sub-problem, not with the protocol alone: {len(fixed)} of {len(both)}"
+        + (f" (obstacles/seed: {', '.join(_seed(n) for n in fixed)})" if fixed else ""),
+        f"- a success with the protocol alone, not with the joint sub-problem: {len(broken)}"
         + (f" ({', '.join(_seed(n) for n in broken)})" if broken else ""),
-        f"- no standoff detected, so the same episode step for step: {len(untouched)}",
+        f"- no stall detected (the protocol's episode, the same steps to park): {len(untouched)} of {len(both)}",
         "",
     ]
     failed = [name for name in both if not after[name]["success"]]
     if failed:
         central = {line["scenario"]: line for line in nominal}
         text += [
-            "Layouts the default leaves unparked (robots farther than the goal tolerance at the end):",
+            "Layouts where the default does not succeed:",
             "",
-            "| layout | unparked robots (distance to goal, m) | standoffs | joint steps | centralised nominal MPC |",
-            "|---|---|---|---|---|",
+            "| layout | outcome | standoffs | joint steps | protocol alone | centralised nominal MPC |",
+            "|---|---|---|---|---|---|",
         ]
         for name in failed:
             line = after[name]
-            far = [f"{i} ({d:.2f})" for i, d in enumerate(line["final_distance"]) if d > 0.05]
-            other = central.get(name)
-            verdict = (
-                "not run"
-                if other is None
-                else (
-                    f"parks at step {other['parked_step']}"
-                    if other["success"]
-                    else f"{sum(d > 0.05 for d in other['final_distance'])} unparked"
-                )
-            )
             text.append(
-                f"| `{_short(name)}` | {', '.join(far)} | {line.get('standoffs', 0)} | {line.get('standoff_steps', 0)} "
-                f"| {verdict} |"
+                f"| `{_short(name)}` | {_outcome(line)} | {line.get('standoffs', 0)} | {line.get('standoff_steps', 0)} "
+                f"| {_outcome(before[name])} | {_outcome(central[name]) if name in central else 'not run'} |"
             )
         text.append("")
     return text
+
+
+def _outcome(line: dict[str, Any]) -> str:
+    """An episode in words: parked or not, and its collisions."""
+    far = [f"{i} ({d:.2f} m)" for i, d in enumerate(line["final_distance"]) if d > 0.05]
+    parked = f"parked at step {line['parked_step']}" if not far else "unparked: " + ", ".join(far)
+    hits = line["collisions"]
+    return parked + (f"; {hits} collision step(s), min robot clearance {line['min_robot_clearance']} m" if hits else "")
 
 
 def _lines(path: Path, tasks: list[EpisodeTask]) -> list[dict[str, Any]]:
@@ -192,7 +189,9 @@ def _lines(path: Path, tasks: list[EpisodeTask]) -> list[dict[str, Any]]:
 
 
 def _seed(name: str) -> str:
-    return name.rsplit(",", 1)[-1].replace("seed=", "")
+    """``"8/125"`` for ``random:N=24,obstacles=8,seed=125``."""
+    fields = dict(field.split("=") for field in name.split(":", 1)[1].split(","))
+    return f"{fields['obstacles']}/{fields['seed']}"
 
 
 def _short(name: str) -> str:
