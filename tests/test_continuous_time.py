@@ -271,10 +271,10 @@ def test_the_masks_disallow_a_motion_that_crosses_a_neighbours_arc_between_sampl
     assert swept_min_clearances(motion, end, scenario.dt, np.zeros((0, 2)), np.zeros(0), R_ROB)[0].min() < -0.02
 
 
-def test_octagon_constraints_at_both_instants_keep_the_arcs_clear_at_the_seeds_numbers() -> None:
+def test_octagon_constraints_at_both_instants_bound_the_dip_along_the_arcs_at_the_seeds_numbers() -> None:
     # Any wheel speeds within v_max = 0.2 m/s (d_iw = 0.105 m), T = 0.1 s, R_rob = 0.055 m, 8 faces:
-    # a pair outside each other's octagon at both instants stays 2 R_rob apart along the arcs,
-    # as face_change_depth says (0 for the relative chord of at most 0.04 m, deviations 0.24 mm each).
+    # a pair outside each other's octagon at both instants comes at most face_change_depth (0 for
+    # the relative chord of at most 0.04 m) plus both arcs' deviations (0.24 mm each) inside 2 R_rob.
     rng = np.random.default_rng(11)
     dt, rho, count = 0.1, 2 * R_ROB, 20_000
     normals = face_normals(8)
@@ -294,10 +294,45 @@ def test_octagon_constraints_at_both_instants_keep_the_arcs_clear_at_the_seeds_n
     length = np.hypot(*((a.end - b.end) - (a.start[:, :2] - b.start[:, :2])).T)
     heights = deviation_bounds(a.v, a.omega, dt)[1] + deviation_bounds(b.v, b.omega, dt)[1]
     assert len(keep) > 1000 and length.max() <= 0.04 + 1e-12 and heights.max() <= 2 * 0.2**2 / 0.21 * dt**2 / 8
+    assert np.all(face_change_depth(length, rho, 8) == 0.0)
     assert np.all(least - remainder >= rho - face_change_depth(length, rho, 8) - heights - 1e-12)
-    # The corner cut plus both deviations stays 0.3 mm short of the corner's 9.06 mm beyond the disc.
-    assert np.all(0.5 * length * np.tan(np.pi / 8) + heights <= rho * (1 / np.cos(np.pi / 8) - 1) - 0.0003)
-    assert np.all(least - remainder >= rho)
+
+
+def test_an_arc_along_an_octagon_face_enters_the_disc_at_the_seeds_numbers() -> None:
+    # The sampled constraints are not enough by themselves: robot a drives the thesis' backward arc
+    # (v = -0.17 m/s, omega = -0.5714 rad/s) with both ends on face 0 of robot b's octagon
+    # (x = 2 R_rob), the chord along the face around its tangent point; the arc bulges towards b by
+    # its sagitta R (1 - cos(T omega / 2)) = 0.121 mm, more than the face stands off the disc there
+    # (0.0085^2 / (2 rho) = 0.33 mm at the ends, 0 at the middle): the discs touch in between.
+    dt, rho, v, omega = 0.1, 2 * R_ROB, -0.17, -0.5714
+    start = np.array([[0.0, 0.0, 0.0]])
+    end = step(start, np.array([v]), np.array([omega]), dt)[0]
+    chord = end[:2] - start[0, :2]
+    # Turn and shift the step so that its chord is vertical on x = rho, centred on y = 0.
+    turn = np.pi / 2 - np.arctan2(chord[1], chord[0])
+    heading = start[0, 2] + turn
+    middle_arc = step(start, np.array([v]), np.array([omega]), dt / 2)[0, :2] - start[0, :2]
+    rotation = np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]])
+    bulge = rotation @ middle_arc - rotation @ chord / 2
+    sign = 1.0 if bulge[0] < 0 else -1.0  # mirror so that the arc bulges towards -x (robot b)
+    if sign < 0:
+        heading, omega_used = np.pi - heading, -omega
+    else:
+        omega_used = omega
+    y0 = -np.hypot(*chord) / 2
+    a_start = np.array([[rho + 1e-9, y0, heading]])
+    a_end = step(a_start, np.array([v]), np.array([omega_used]), dt)[:, :2]
+    a = Paths(a_start, a_end, np.array([v]), np.array([omega_used]))
+    b_start = np.zeros((1, 3))
+    b = Paths(b_start, b_start[:, :2].copy(), np.zeros(1), np.zeros(1))
+    normals = face_normals(8)
+    for point in (a_start[0, :2], a_end[0]):
+        assert (normals @ point).max() >= rho  # outside the octagon at both instants
+    assert abs(a_end[0, 0] - a_start[0, 0]) < 1e-9  # the chord lies along face 0
+    least, remainder = _brute(a, b, dt)
+    height = deviation_bounds(a.v, a.omega, dt)[1][0]  # |v omega| T^2 / 8 = 0.121 mm
+    assert least[0] + remainder[0] < rho - 0.9 * height  # the discs overlap by about the sagitta in between
+    assert least[0] >= rho - height - 1e-12  # and by no more than the deviation bound
 
 
 def test_the_env_counts_the_tunnel_and_the_sampled_clearances_miss_it() -> None:
