@@ -164,13 +164,13 @@ def test_controller_predicts_on_one_torch_thread_and_restores_the_callers_settin
         controller = PPOController("thesis", model=trained / "model.zip")
         assert torch.get_num_threads() == 2  # the constructor changes nothing global
         seen = []
-        predict = controller.model.predict
+        distribution = controller.model.policy.get_distribution  # the policy's forward pass of every step
 
         def spy(*args, **kwargs):
             seen.append(torch.get_num_threads())
-            return predict(*args, **kwargs)
+            return distribution(*args, **kwargs)
 
-        controller.model.predict = spy
+        controller.model.policy.get_distribution = spy
         controller.plan(load_scenario("thesis").starts)
         assert seen == [1] and torch.get_num_threads() == 2
     finally:
