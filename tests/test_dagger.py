@@ -129,7 +129,7 @@ def test_default_expert_is_nominal_without_disturbance_and_stochastic_with_one()
 
 def _train(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "train.ppo", *args], cwd=ROOT, capture_output=True, text=True, timeout=300
+        [sys.executable, "-m", "train.cli", *args], cwd=ROOT, capture_output=True, text=True, timeout=300
     )
 
 
@@ -166,7 +166,7 @@ def test_cli_writes_a_maskable_ppo_model_and_the_training_cost(dagger_run):
 
 @pytest.mark.parametrize("algo", ["ppo", "maskable-ppo"])
 def test_init_starts_rl_from_the_dagger_policy(dagger_run, algo):
-    from train.dagger import load_policy_weights
+    from train.policy import load_policy_weights
     from train.policy import MaskablePPOController
     from train.ppo import TrainSettings, make_env, make_model
 

@@ -34,7 +34,7 @@ def trained(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("maskable")
     # 2 copies x 3 robots x 128 steps = 768 robot-steps per rollout: 4 rollouts.
     result = _run(
-        *("-m", "train.ppo", "--algo", "maskable-ppo", "--shield", "--scenario", "thesis"),
+        *("-m", "train.cli", "--algo", "maskable-ppo", "--shield", "--scenario", "thesis"),
         *("--disturbance", "multiplicative", "--distribution", "bounded", "--magnitude", "0.4"),
         *("--timesteps", "3000", "--out", str(out), "--seed", "2", "--n-envs", "2", "--n-steps", "128"),
         *("--batch-size", "256", "--n-epochs", "2", "--eval-every", "0", "--eval-episodes", "1"),

@@ -24,7 +24,7 @@ def trained(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("run")
     result = _run(
         "-m",
-        "train.ppo",
+        "train.cli",
         "--algo",
         "ppo",
         "--scenario",
@@ -151,7 +151,7 @@ def test_controller_rejects_missing_files_and_mismatched_scenarios(trained, tmp_
 
 
 def test_unknown_algorithms_are_rejected():
-    result = _run("-m", "train.ppo", "--algo", "sac", "--out", "unused", "--timesteps", "10")
+    result = _run("-m", "train.cli", "--algo", "sac", "--out", "unused", "--timesteps", "10")
     assert result.returncode == 2 and "invalid choice: 'sac'" in result.stderr
 
 
@@ -205,7 +205,7 @@ class Missing(importlib.abc.MetaPathFinder):
             raise ModuleNotFoundError(f"No module named {name!r}", name=name)
 
 sys.meta_path.insert(0, Missing())
-from train.ppo import main
+from train.cli import main
 raise SystemExit(main(["--out", OUT, "--timesteps", "10"]))
 """
 
@@ -225,7 +225,7 @@ def test_missing_rl_extra_is_one_line_naming_it(tmp_path):
 def test_failed_run_leaves_no_output_folder(tmp_path, capsys):
     import torch
 
-    from train.ppo import main
+    from train.cli import main
 
     threads = torch.get_num_threads()
     try:
@@ -287,7 +287,7 @@ def test_run_failing_before_writing_removes_only_the_folder_it_created(tmp_path,
     import torch
     from stable_baselines3 import PPO
 
-    from train.ppo import main
+    from train.cli import main
 
     def fail(self, *args, **kwargs):
         raise RuntimeError("interrupted before the first rollout")

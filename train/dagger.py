@@ -19,7 +19,7 @@ The learner is the network of ``--algo maskable-ppo`` (a sb3-contrib MaskablePPO
 by all robots, same ``--net-arch`` and ``--goal-features``), so the run's ``DIR/model.zip``
 loads as ``maskable-ppo:DIR/model.zip`` in ``swarm-eval`` and seeds RL with
 ``swarm-train --algo maskable-ppo --init DIR/model.zip`` (or ``--algo ppo``:
-:func:`load_policy_weights`). Episodes come from :class:`train.curriculum.Curriculum`, shaped by
+:func:`train.policy.load_policy_weights`). Episodes come from :class:`train.curriculum.Curriculum`, shaped by
 ``--curriculum-robots``, ``--curriculum-max-obstacles``, ``--curriculum-mix`` and
 ``--curriculum-disturbances`` (the arena is scaled per ``N``; ``--curriculum-arena`` belongs to
 the fixed-``N`` curriculum of ``--curriculum random``); ``--disturbance``, ``--distribution``
@@ -361,36 +361,3 @@ def train_dagger(args: TrainSettings) -> dict[str, Any]:
     }
     (out / "settings.json").write_text(json.dumps(record, indent=2) + "\n")
     return record
-
-
-def load_policy_weights(model: BaseAlgorithm, path: str | Path) -> None:
-    """Copy the policy network of the ``model.zip`` at ``path`` into ``model`` (``--init``).
-
-    A DAgger run, a ``ppo`` or a ``maskable-ppo`` run can seed either algorithm: their policies
-    have the same parameters when ``--net-arch`` and ``--goal-features`` agree.
-
-    Raises:
-        ValueError: a missing or unreadable file, another observation layout or action space,
-            or a network of another shape, naming ``init``.
-    """
-    from stable_baselines3.common.save_util import load_from_zip_file
-
-    from train.policy import OBSERVATION_FIELDS
-
-    if not Path(path).is_file():
-        raise ValueError(f"init: file not found: {str(path)!r}")
-    try:
-        data, params, _ = load_from_zip_file(path, device="cpu")
-    except Exception as err:  # noqa: BLE001 - any unreadable archive is a bad argument
-        raise ValueError(f"init: {str(path)!r} is not a stable-baselines3 model.zip ({err})") from None
-    label = str(path)
-    saved, own = data.get("swarm_task") or {}, getattr(model, "swarm_task", {})
-    for name in OBSERVATION_FIELDS:
-        if saved.get(name) != own.get(name):
-            raise ValueError(f"init: {label!r} observes with {name} = {saved.get(name)}, this run with {own.get(name)}")
-    if data["action_space"].n != model.action_space.n:
-        raise ValueError(f"init: {label!r} acts in {data['action_space']}, this run in {model.action_space}")
-    try:
-        model.policy.load_state_dict(params["policy"])
-    except (RuntimeError, KeyError) as err:
-        raise ValueError(f"init: {label!r}: its network does not match --net-arch / --goal-features ({err})") from None

@@ -2,7 +2,7 @@
 
 Read top to bottom, CleanRL style: the settings dataclass (its fields are the flags, their
 docstrings the help, :mod:`swarm_env.evaluation.flags`), the pieces of a run (adapter, model,
-callbacks from :mod:`train.monitoring`, the record), then :func:`main`, which trains,
+callbacks from :mod:`train.monitoring`, the record), then :func:`train`, which trains,
 checkpoints and saves ``DIR/model.zip``, ``DIR/settings.json`` and ``DIR/learning_curve.png``.
 
 This module imports torch and stable-baselines3 (the ``rl`` extra) only when a run starts, so
@@ -40,7 +40,6 @@ import argparse
 import dataclasses
 import json
 import shutil
-import sys
 import time
 import typing
 from dataclasses import dataclass
@@ -48,7 +47,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from swarm_env.disturbances import disturbance_kinds
-from swarm_env.evaluation.flags import add_dataclass_arguments, dataclass_from_args
+from swarm_env.evaluation.flags import add_dataclass_arguments
 from swarm_env.noise import distribution_names
 from swarm_env.scenario import Scenario, load_scenario
 from swarm_env.validation import check_choice, check_int, check_number
@@ -306,7 +305,7 @@ def make_model(args: TrainSettings, adapter: ParkingVecEnv, stepped: VecEnv, out
     # The observation layout the policy was trained on travels inside model.zip.
     model.swarm_task = adapter.task_settings_dict()
     if args.init is not None:
-        from train.dagger import load_policy_weights
+        from train.policy import load_policy_weights
 
         load_policy_weights(model, args.init)
     return model, env
@@ -430,51 +429,3 @@ def train(args: TrainSettings) -> dict[str, Any]:
     plot_learning_curve(out / "tb", out / "learning_curve.png", title, scenario.name, len(evaluation.held_out))
     env.close()
     return record
-
-
-def _set_one_torch_thread() -> None:
-    """Torch on one CPU thread for the whole command (SPEC section 7): faster for these small networks."""
-    import torch
-
-    torch.set_num_threads(1)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``swarm-train``."""
-    ns = build_parser().parse_args(argv)
-    try:
-        args = dataclass_from_args(TrainSettings, ns)
-        _set_one_torch_thread()
-        if args.algo == "dagger":
-            from train.dagger import train_dagger
-
-            record = train_dagger(args)
-        else:
-            record = train(args)
-    except ModuleNotFoundError as err:
-        package = (err.name or "").partition(".")[0]
-        if package not in RL_MODULES:
-            raise
-        print(f"swarm-train: error: {package!r} is not installed; install the rl extra: {RL_INSTALL}", file=sys.stderr)
-        return 2
-    except ValueError as err:
-        print(f"swarm-train: error: {err}", file=sys.stderr)
-        return 2
-    if args.algo == "dagger":
-        print(
-            f"swarm-train: dagger: {record['timesteps_done']} robot-steps, {record['expert_calls']} expert calls in "
-            f"{record['wall_time_s']} s; model in {Path(args.out) / 'model.zip'} (maskable-ppo:PATH)"
-        )
-        return 0
-    final = record["final_evaluation"]
-    print(
-        f"swarm-train: {record['timesteps_done']} robot-steps in {record['wall_time_s']} s "
-        f"({record['robot_steps_per_s']} /s); final evaluation on {record['scenario_name']}: "
-        f"success {final['success_rate']:.0%}, collisions {final['collision_rate']:.0%}, "
-        f"parked {final['parked_fraction']:.0%}; model in {Path(args.out) / 'model.zip'}"
-    )
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
