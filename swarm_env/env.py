@@ -108,8 +108,8 @@ class ParkingEnv(ParallelEnv):
 
     - terminated when every robot is parked at the same step;
     - terminated at the first collision (true geometry, along the arcs of eq. (8) between
-      the sampling instants, SPEC sections 3 and 14) when ``collision="terminate"`` (default); ``"continue"`` lets robots
-      overlap (no contact physics) and keeps penalising each step in collision;
+      the sampling instants, SPEC sections 3 and 14) when ``collision="terminate"``
+      (default); ``"continue"`` lets robots overlap (no contact physics) and keeps penalising each step in collision;
     - truncated after ``max_steps`` steps (default ``scenario.max_steps``; 1500 for thesis).
 
     After the end ``agents`` is empty; call ``reset()``. ``infos[agent]`` is

@@ -166,8 +166,7 @@ def test_cli_writes_a_maskable_ppo_model_and_the_training_cost(dagger_run):
 
 @pytest.mark.parametrize("algo", ["ppo", "maskable-ppo"])
 def test_init_starts_rl_from_the_dagger_policy(dagger_run, algo):
-    from train.policy import load_policy_weights
-    from train.policy import MaskablePPOController
+    from train.policy import MaskablePPOController, load_policy_weights
     from train.ppo import TrainSettings, make_env, make_model
 
     args = TrainSettings(out="unused", algo=algo, init=str(dagger_run / "model.zip"))
