@@ -313,6 +313,15 @@ PAIRS = [
 ]
 
 
+def parse_conditions(parser: argparse.ArgumentParser, text: str) -> list[str]:
+    """The ``--conditions`` comma list, each a key of :data:`CONDITIONS` (else the parser's one-line error)."""
+    conditions = [c for c in text.split(",") if c]
+    unknown = [c for c in conditions if c not in CONDITIONS]
+    if unknown:
+        parser.error(f"--conditions: unknown {unknown}; expected some of {list(CONDITIONS)}")
+    return conditions
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the sweeps the folder lacks (unless ``--report-only``), then print and write ``COMPARISON.md``."""
     parser = argparse.ArgumentParser(prog="swarm-rl-comparison", description=__doc__.splitlines()[0])
@@ -328,10 +337,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--report-only", action="store_true", help="only write the report from the lines there")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     args = parser.parse_args(argv)
-    conditions = [c for c in args.conditions.split(",") if c]
-    unknown = [c for c in conditions if c not in CONDITIONS]
-    if unknown:
-        parser.error(f"--conditions: unknown {unknown}; expected some of {list(CONDITIONS)}")
+    conditions = parse_conditions(parser, args.conditions)
     if args.max_steps is not None and args.max_steps < 1:
         parser.error(f"--max-steps: expected an integer >= 1, got {args.max_steps}")
     folder = args.out / "comparison"

@@ -30,7 +30,7 @@ import numpy as np
 from rliable.metrics import aggregate_iqm
 
 from swarm_env.evaluation.stats import format_rate
-from train.comparison import CONDITIONS, Sweep, cells, run_sweeps
+from train.comparison import CONDITIONS, Sweep, cells, parse_conditions, run_sweeps
 
 #: Resamples of the stratified bootstrap, and its generator's seed (same lines, same interval).
 BOOTSTRAP_REPS = 10_000
@@ -156,10 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--report-only", action="store_true", help="only write the report from the lines there")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     args = parser.parse_args(argv)
-    conditions = [c for c in args.conditions.split(",") if c]
-    unknown = [c for c in conditions if c not in CONDITIONS]
-    if unknown:
-        parser.error(f"--conditions: unknown {unknown}; expected some of {list(CONDITIONS)}")
+    conditions = parse_conditions(parser, args.conditions)
     runs = [args.out / name for name in args.runs]
     missing = [str(run) for run in runs if not (run / "settings.json").is_file()]
     if missing:
