@@ -216,6 +216,8 @@ class NavgroundController(Controller):
     """
 
     settings_class = PeerSettings
+    #: Where ``swarm-eval --actuation continuous`` finds the commands applied as they are.
+    continuous_reference = "baselines.peers_continuous"
 
     def __init__(self, scenario: Scenario | str | Path, **settings: Any) -> None:
         super().__init__(scenario)

@@ -12,13 +12,15 @@ would give it; the episode ends when every robot is parked at the same step or a
 ``max_steps``, collisions counted and not ending it (the runner's ``collision="continue"``).
 
 :func:`run_continuous_task` returns a ``swarm-eval-episode/1`` line with the fields of the
-evaluator's records, ``"actuation": "continuous"`` added; its ``key`` differs from the snapped
-controller's on the same task, so both live in one results file.
+evaluator's records, ``"actuation": "continuous"`` added; its ``key``
+(:func:`swarm_env.evaluation.actuation.continuous_key`) differs from the snapped controller's on
+the same task, so both live in one results file. The peer controllers name this module as their
+``continuous_reference``, so ``swarm-eval --actuation continuous`` and ``swarm-peers`` run these
+functions through the same sweep and write the same lines.
 """
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict
 from typing import Any
@@ -28,6 +30,7 @@ import numpy as np
 from baselines.peers import BEHAVIOURS, NavgroundTeam, PeerSettings
 from swarm_env.batched import NOISE_BLOCK
 from swarm_env.dynamics import disturbed_step, draw_noise, wrap_angle
+from swarm_env.evaluation.actuation import CONTINUOUS, continuous_key
 from swarm_env.evaluation.controller import ControllerStats, build_settings
 from swarm_env.evaluation.report import round_or_none
 from swarm_env.evaluation.runner import constraint_violations
@@ -35,15 +38,8 @@ from swarm_env.evaluation.sweep import LINE_SCHEMA, EpisodeTask
 from swarm_env.geometry import min_clearances
 from swarm_env.scenario import Scenario, load_scenario
 
-#: The ``actuation`` field of a continuous line (snapped lines have none: they are the evaluator's own).
-CONTINUOUS = "continuous"
 #: Polytope faces of the constraint-violation count, as the evaluator's default controller.
 FACES = 8
-
-
-def continuous_key(task: EpisodeTask) -> str:
-    """The identity of the continuous run of ``task`` in a results file (never a snapped line's)."""
-    return json.dumps([*json.loads(task.key), CONTINUOUS], sort_keys=True)
 
 
 def task_scenario(task: EpisodeTask) -> Scenario:
@@ -119,8 +115,8 @@ def run_continuous_episode(
     return record, np.stack(trajectory)
 
 
-def run_continuous_task(task: EpisodeTask) -> dict[str, Any]:
-    """The results line of the continuous reference on ``task`` (``task.controller`` a peer name, no wrapper).
+def continuous_episode(task: EpisodeTask) -> tuple[dict[str, Any], np.ndarray]:
+    """The continuous reference on ``task`` (``task.controller`` a peer name, no wrapper): record and trajectory.
 
     Raises:
         ValueError: a controller that is not a navground peer, a wrapper, or an invalid setting.
@@ -131,5 +127,14 @@ def run_continuous_task(task: EpisodeTask) -> dict[str, Any]:
         raise ValueError(f"wrapper: the continuous reference has no motions to shield, got {task.wrapper!r}")
     scenario = task_scenario(task)
     settings = build_settings(PeerSettings, task.controller, scenario, dict(task.settings))
-    record, _ = run_continuous_episode(BEHAVIOURS[task.controller], scenario, settings, task.seed, task.max_steps)
+    return run_continuous_episode(BEHAVIOURS[task.controller], scenario, settings, task.seed, task.max_steps)
+
+
+def run_continuous_task(task: EpisodeTask) -> dict[str, Any]:
+    """The results line of the continuous reference on ``task`` (``swarm-eval --actuation continuous``).
+
+    Raises:
+        ValueError: a controller that is not a navground peer, a wrapper, or an invalid setting.
+    """
+    record, _ = continuous_episode(task)
     return {"schema": LINE_SCHEMA, "key": continuous_key(task), **asdict(task), "actuation": CONTINUOUS, **record}

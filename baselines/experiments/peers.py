@@ -38,12 +38,10 @@ from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
-from tqdm.auto import tqdm
-
 from baselines.experiments.peers_report import ACTUATIONS, write_report
 from baselines.peers import BEHAVIOURS
-from baselines.peers_continuous import continuous_key, run_continuous_task
-from swarm_env.evaluation.sweep import EpisodeTask, LineWriter, grid, read_lines, run_sweep
+from swarm_env.evaluation.actuation import continuous_key, runner_and_key
+from swarm_env.evaluation.sweep import EpisodeTask, grid, read_lines, run_sweep
 from swarm_env.scenario import expand_scenarios
 from swarm_env.validation import check_int
 
@@ -132,16 +130,11 @@ def run_condition(
     ran = 0
     for actuation in actuations:
         tasks = condition.tasks(controllers, "shield" if actuation == "shield" else None, max_steps)
-        if actuation == "continuous":
-            todo = [t for t in tasks if continuous_key(t) not in done]
-            hidden = None if show_progress is None else not show_progress
-            with LineWriter(path) as writer:
-                for task in tqdm(todo, desc=f"{condition.key} continuous", disable=hidden):
-                    writer.write(run_continuous_task(task))
-        else:
-            todo = [t for t in tasks if t.key not in done]
-            run_sweep(tasks, workers=1, results=path, resume=True, show_progress=show_progress)
-        ran += len(todo)
+        continuous = actuation == "continuous"
+        ran += sum((continuous_key(t) if continuous else t.key) not in done for t in tasks)
+        # the continuous reference through the same sweep as swarm-eval --actuation continuous: the same lines
+        how = runner_and_key("continuous" if continuous else "motions")
+        run_sweep(tasks, workers=1, results=path, resume=True, show_progress=show_progress, **how)
     return ran
 
 
@@ -174,13 +167,15 @@ def run(
             held = [c.key for c in chosen if (out / f"{c.key}.jsonl.gz").exists()]
             if held:
                 raise ValueError(f"out: {out} already holds lines of {held}; pass --resume to continue them")
-        started, load = time.perf_counter(), os.getloadavg()[0]
+        started, load, wall = time.perf_counter(), os.getloadavg()[0], time.time()
         entry: dict[str, Any] = {"conditions": {}}
         for condition in chosen:
             t0 = time.perf_counter()
             ran = run_condition(condition, controllers, actuations, out, max_steps, False if quiet else None)
             entry["conditions"][condition.key] = {"episodes_run": ran, "seconds": round(time.perf_counter() - t0, 1)}
         entry.update(seconds=round(time.perf_counter() - started, 1), workers=1, navground=version("navground"))
+        when = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(wall))
+        entry.update(actuations=actuations, controllers=controllers, started=when)
         entry["load"] = [round(load, 2), round(os.getloadavg()[0], 2)]
         with (out / "runs.jsonl").open("a") as handle:
             handle.write(json.dumps(entry) + "\n")

@@ -5,6 +5,7 @@ Examples::
     swarm-eval --controller greedy --scenario thesis --json greedy.json
     swarm-eval --controller robust --disturbance multiplicative --episodes 10 --plot robust.png
     swarm-eval --controller all --scenario swap
+    swarm-eval --controller orca --actuation continuous --scenario 'random:N=5,obstacles=3,seed=77' --seeds 0..9
 
 Controllers come from the registry (entry points, :mod:`swarm_env.evaluation.registry`); their
 settings flags come from each controller's settings dataclass (:mod:`swarm_env.evaluation.flags`).
@@ -23,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from swarm_env.disturbances import disturbance_kinds
-from swarm_env.evaluation import flags
+from swarm_env.evaluation import actuation, flags
 from swarm_env.evaluation.registry import (
     GROUP,
     controller_class,
@@ -186,6 +187,7 @@ def build_parser(controllers: list[str] | None = None) -> tuple[argparse.Argumen
         action="store_true",
         help="run every controller behind the safety shield (its unsafe proposals overridden, SPEC section 10)",
     )
+    actuation.add_flag(parser)
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     classes, missing = _settings_classes(registered if controllers is None else controllers)
     title = "controller settings (override [controllers.*] of the scenario; passed to the controllers that have them)"
@@ -294,6 +296,7 @@ def _plan(args: argparse.Namespace, owners: dict[str, list[str]]) -> tuple[list[
     names = _controller_names(args.controller)
     wrapper = "shield" if args.shield else None
     wrapped = _wrapper_settings(args, wrapper)
+    actuation.check(args.actuation, names, wrapper)
     groups = [(text, expand_scenarios(text)) for text in dict.fromkeys(args.scenario)]
     settings = {}
     for name in names:
@@ -333,21 +336,21 @@ def _run(args: argparse.Namespace, owners: dict[str, list[str]]) -> int:
         resume=args.resume,
         ray_address=args.ray_address,
         show_progress=False if args.no_progress else None,
+        **actuation.runner_and_key(args.actuation),
     )
     results = []
     for (name, group), head in heads.items():
         records = [line for line in lines if line["controller"] == name and line["group"] == group]
         controller, scenario = head["controller"], head["scenario"]
-        results.append(
-            build_result(controller.name, group, describe_disturbance(scenario), controller.settings_dict, records)
-        )
+        result = build_result(controller.name, group, describe_disturbance(scenario), controller.settings_dict, records)
+        results.append(result if args.actuation == "motions" else {**result, "actuation": args.actuation})
         if args.plot:
-            _plot(args.plot, len(heads) > 1, name, group, controller, tasks)
+            _plot(args.plot, len(heads) > 1, name, group, controller, tasks, args.actuation)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         payload: Any = results[0] if len(results) == 1 else {"schema": SCHEMA_ALL, "results": results}
         args.json.write_text(json.dumps(payload, indent=2) + "\n")
-    print(format_table(results))
+    print(format_table([{**r, "controller": actuation.label(r["controller"], args.actuation)} for r in results]))
     return 0
 
 
@@ -362,18 +365,23 @@ def _check_figure_format(path: Path) -> None:
         )
 
 
-def _plot(path: Path, several: bool, name: str, group: str, controller: Any, tasks: list[EpisodeTask]) -> None:
+def _plot(
+    path: Path, several: bool, name: str, group: str, controller: Any, tasks: list[EpisodeTask], actuated: str
+) -> None:
     """Rerun the first episode of (controller, group) here (same seed, same bits) and draw it."""
     from swarm_env.evaluation.plots import plot_episode
 
     task = next(t for t in tasks if t.controller == name and t.group == group)
     scenario = load_scenario(task.scenario)
     scenario = scenario.with_overrides(**task.overrides) if task.overrides else scenario
-    episode = run_episode(controller, scenario, task.seed, max_steps=task.max_steps)
     if several:
         label = "".join(c if c.isalnum() else "_" for c in f"{split_name(name)[0]}_{group}").strip("_")
         path = path.with_name(f"{path.stem}_{label}{path.suffix}")
-    plot_episode(episode, scenario, path, title=f"{controller.name} on {scenario.name}")
+    title = f"{actuation.label(controller.name, actuated)} on {scenario.name}"
+    if actuated != "motions":
+        actuation.plot_continuous(task, path, title)
+        return
+    plot_episode(run_episode(controller, scenario, task.seed, max_steps=task.max_steps), scenario, path, title=title)
 
 
 if __name__ == "__main__":

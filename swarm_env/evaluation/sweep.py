@@ -287,11 +287,6 @@ class LineWriter:
         self.close()
 
 
-def _serial(tasks: list[EpisodeTask]) -> Iterator[dict[str, Any]]:
-    for task in tasks:
-        yield run_task(task)
-
-
 def describe_task(task: EpisodeTask) -> str:
     """The episode in words, for the messages about lost workers."""
     wrapped = f" behind {task.wrapper}" if task.wrapper else ""
@@ -311,6 +306,8 @@ def run_sweep(
     resume: bool = False,
     ray_address: str | None = None,
     show_progress: bool | None = None,
+    runner: Callable[[EpisodeTask], dict[str, Any]] | None = None,
+    key: Callable[[EpisodeTask], str] | None = None,
 ) -> list[dict[str, Any]]:
     """Run ``tasks`` and return one line per task, in the order of ``tasks``.
 
@@ -324,6 +321,11 @@ def run_sweep(
         resume: skip the tasks ``results`` already holds (and use its lines for them).
         ray_address: address of a running Ray cluster.
         show_progress: ``None``: a bar with ETA on a terminal only.
+        runner: what turns a task into its line (default :func:`run_task`, the evaluator's episode;
+            :func:`swarm_env.evaluation.actuation.run_continuous` runs the continuous reference); a
+            module-level function, so that worker processes and Ray can run it.
+        key: a task's identity in ``results``, the ``key`` of the line ``runner`` returns
+            (default :attr:`EpisodeTask.key`).
 
     Raises:
         ValueError: a results file that exists without ``resume`` and holds lines of these
@@ -336,19 +338,25 @@ def run_sweep(
     check_int("workers", workers, 1)
     if backend not in ("process", "ray"):
         raise ValueError(f"backend: expected 'process' or 'ray', got {backend!r}")
+    runner = run_task if runner is None else runner
+    key = _task_key if key is None else key
     done = {line["key"]: line for line in (read_lines(results) if results is not None else [])}
-    wanted = {task.key for task in tasks}
+    wanted = {key(task) for task in tasks}
     if done.keys() & wanted and not resume:
         raise ValueError(f"results: {results} already holds episodes of this sweep; pass --resume to continue it")
-    todo = [task for task in tasks if task.key not in done]
+    todo = [task for task in tasks if key(task) not in done]
     if backend == "ray":
-        stream = ray_tasks(run_task, todo, workers, ray_address, describe_task)
+        stream = ray_tasks(runner, todo, workers, ray_address, describe_task)
     elif workers == 1 or len(todo) <= 1:
-        stream = _serial(todo)
+        stream = (runner(task) for task in todo)
     else:
-        stream = process_pool(run_task, todo, workers, describe_task)
+        stream = process_pool(runner, todo, workers, describe_task)
     _drain(stream, todo, done, results, show_progress)
-    return [done[task.key] for task in tasks]
+    return [done[key(task)] for task in tasks]
+
+
+def _task_key(task: EpisodeTask) -> str:
+    return task.key
 
 
 def _drain(
