@@ -31,6 +31,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BaseModel
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch.distributions import Distribution
 
 from swarm_env.evaluation.controller import Controller, Plan, build_settings
 from swarm_env.masks import ActionMasker
@@ -73,6 +74,24 @@ def one_torch_thread() -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(before)
+
+
+@contextmanager
+def unchecked_distributions() -> Iterator[None]:
+    """Run the block with torch's checks of distribution arguments off, then restore the caller's setting.
+
+    The policy's distribution is built twice per step (sb3-contrib's masked categorical
+    normalises the logits, then again once masked), and each build checks its arguments: on a
+    team's batch the checks cost more than the network's forward pass (at N = 24, about 0.4 ms
+    of a 1 ms step). The checks never change a value, and :meth:`PPOController.plan` checks the
+    logits' finiteness itself, so a step gives the same motions and the same errors with them off.
+    """
+    before = Distribution._validate_args
+    Distribution.set_default_validate_args(False)
+    try:
+        yield
+    finally:
+        Distribution.set_default_validate_args(before)
 
 
 def load_model(model: str | Path | BaseAlgorithm, algorithm: type[BaseAlgorithm] = PPO) -> BaseAlgorithm:
@@ -196,17 +215,15 @@ class PPOController(Controller):
                 f"{self.name}: {self.settings.model!r}: the observation of robots {bad.tolist()} is not finite "
                 f"({value}) at poses {np.asarray(poses)[bad[0]].tolist()}"
             )
-        # model.predict's own steps, with the logits checked between them: torch checks a distribution's
-        # arguments only while its validation is on, and importing torchrl turns it off for the process.
+        # model.predict's own steps, on the whole team's batch, with the logits checked between them (here,
+        # not by torch's argument checks: they are off for the step, as importing torchrl leaves them anyway).
         policy = self.model.policy
         tensor, _ = policy.obs_to_tensor(obs)
-        try:
-            with one_torch_thread(), torch.no_grad():
-                distribution = policy.get_distribution(tensor, **self.predict_kwargs(poses))
-                finite = bool(torch.isfinite(distribution.distribution.logits).all())
-                actions = distribution.get_actions(deterministic=self.settings.deterministic).numpy()
-        except ValueError as err:  # torch's check of the distribution, where it is on: name what it found in words
-            raise self._logits_error(obs) or err from None
+        with one_torch_thread(), unchecked_distributions(), torch.no_grad():
+            distribution = policy.get_distribution(tensor, **self.predict_kwargs(poses))
+            finite = bool(torch.isfinite(distribution.distribution.logits).all())
+            # Sampling from non-finite logits raises torch's own error: the step's error is named first.
+            actions = distribution.get_actions(deterministic=self.settings.deterministic).numpy() if finite else None
         if not finite:
             raise self._logits_error(obs) or ValueError(f"{self.name}: {self.settings.model!r}: non-finite logits")
         cost = float(np.sum((np.asarray(poses)[:, :2] - self.scenario.goals) ** 2))
@@ -233,7 +250,7 @@ class PPOController(Controller):
     def probabilities(self, poses: np.ndarray) -> np.ndarray:
         """``(N, M)``: the policy's probability of each motion for each robot (a safety shield's tie-break)."""
         obs, _ = self.model.policy.obs_to_tensor(self.observations(poses))
-        with one_torch_thread(), torch.no_grad():
+        with one_torch_thread(), unchecked_distributions(), torch.no_grad():
             distribution = self.model.policy.get_distribution(obs, **self.predict_kwargs(poses))
             return distribution.distribution.probs.numpy().astype(np.float64)
 
