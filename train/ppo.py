@@ -110,6 +110,8 @@ class TrainSettings:
     """dagger: passes over all labels so far after each round"""
     init: str | None = None
     """start from the policy network of this model.zip: a dagger run's seeds ppo or maskable-ppo"""
+    value_warmup: int = 0
+    """robot-steps at the start during which only the value network trains (train.warmup; 0: none)"""
     disturbance: str | None = None
     """override the disturbance kind (none, multiplicative, additive, ...) in training and evaluation;
     unset: the scenario's"""
@@ -177,7 +179,10 @@ class TrainSettings:
             raise ValueError("out: an output directory is required, got ''")
         for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "eval_episodes", "dagger_epochs"):
             check_int(name, getattr(self, name), 1)
-        counts = ("eval_every", "checkpoint_every", "seed", "curriculum_max_obstacles", "eval_random", "dagger_rounds")
+        counts = (
+            *("eval_every", "checkpoint_every", "seed", "curriculum_max_obstacles", "eval_random", "dagger_rounds"),
+            "value_warmup",
+        )
         for name in counts:
             check_int(name, getattr(self, name), 0)
         for name in ("train_max_steps", "eval_max_steps"):
@@ -196,6 +201,8 @@ class TrainSettings:
             check_choice("curriculum_disturbances", name, tuple(DISTURBANCES), "disturbance")
         if self.expert is not None and self.algo != "dagger":
             raise ValueError(f"expert: only --algo dagger has an expert, got --algo {self.algo}")
+        if self.algo == "dagger" and self.value_warmup:
+            raise ValueError("value_warmup: dagger trains no value network; --value-warmup is for ppo / maskable-ppo")
         if self.algo == "dagger" and self.shield:
             raise ValueError("shield: dagger trains on the action masks; --shield is for ppo / maskable-ppo")
 
@@ -343,6 +350,10 @@ def make_callbacks(
         shield=args.shield,
     )
     callbacks: list[BaseCallback] = [EpisodeCharts(), evaluation]
+    if args.value_warmup:
+        from train.warmup import ValueWarmup
+
+        callbacks.append(ValueWarmup(args.value_warmup))
     if args.checkpoint_every:
         per_call = adapter.num_envs
         callbacks.append(

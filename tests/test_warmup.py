@@ -1,0 +1,64 @@
+"""--value-warmup (train.warmup): within the warm-up only the value network moves, after it the whole policy."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("sb3_contrib")
+
+from swarm_env.scenario import load_scenario  # noqa: E402
+from train.ppo import TrainSettings, make_callbacks, make_env, make_model  # noqa: E402
+from train.warmup import ValueWarmup, value_parameters  # noqa: E402
+
+
+def _model(algo: str):
+    # A constant learning rate: annealed, the last rollout's update would have step size 0.
+    args = TrainSettings(
+        out="unused", algo=algo, n_envs=1, n_steps=16, batch_size=16, n_epochs=2, seed=3, anneal_lr=False
+    )
+    adapter, stepped = make_env(args, load_scenario("thesis"))
+    model, _ = make_model(args, adapter, stepped, Path("unused"))
+    return model
+
+
+def _snapshot(model) -> dict[str, np.ndarray]:
+    return {name: p.detach().numpy().copy() for name, p in model.policy.named_parameters()}
+
+
+def _moved(before: dict[str, np.ndarray], model) -> set[str]:
+    return {name for name, p in model.policy.named_parameters() if not np.array_equal(before[name], p.detach().numpy())}
+
+
+@pytest.mark.parametrize("algo", ["ppo", "maskable-ppo"])
+def test_warmup_moves_only_the_value_network_then_everything(algo):
+    model = _model(algo)
+    names = dict(model.policy.named_parameters())
+    value = {name for name, p in names.items() if any(p is q for q in value_parameters(model.policy))}
+    # The value MLP's two layers and the value head, weights and biases.
+    assert value == {name for name in names if name.startswith(("mlp_extractor.value_net", "value_net"))}
+    assert len(value) == 6
+    rollout = 16 * 3  # n_steps x (copies x N robots) robot-steps
+    before = _snapshot(model)
+    model.learn(total_timesteps=2 * rollout, callback=ValueWarmup(2 * rollout))
+    assert _moved(before, model) == value
+    assert all(p.requires_grad for p in model.policy.parameters())  # released at the end of training
+    before = _snapshot(model)
+    model.learn(total_timesteps=rollout, callback=ValueWarmup(0), reset_num_timesteps=True)
+    assert _moved(before, model) == set(before)
+
+
+def test_warmup_is_a_callback_only_when_asked_and_rejects_bad_counts():
+    args = TrainSettings(out="unused", algo="maskable-ppo", n_envs=1, eval_random=0, progress=False)
+    adapter, _ = make_env(args, load_scenario("thesis"))
+    without, _ = make_callbacks(args, load_scenario("thesis"), adapter, Path("unused"))
+    assert not any(isinstance(c, ValueWarmup) for c in without)
+    warm = TrainSettings(out="unused", algo="maskable-ppo", n_envs=1, eval_random=0, progress=False, value_warmup=9)
+    with_warmup, _ = make_callbacks(warm, load_scenario("thesis"), adapter, Path("unused"))
+    assert [c.robot_steps for c in with_warmup if isinstance(c, ValueWarmup)] == [9]
+    with pytest.raises(ValueError, match="value_warmup: must be >= 0"):
+        TrainSettings(out="unused", value_warmup=-1)
+    with pytest.raises(ValueError, match="value_warmup: dagger trains no value network"):
+        TrainSettings(out="unused", algo="dagger", value_warmup=10)
+    with pytest.raises(ValueError, match="value_warmup: expected a count >= 0"):
+        ValueWarmup(-1)
