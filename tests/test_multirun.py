@@ -60,3 +60,19 @@ def test_report_counts_each_runs_episodes_from_its_lines(tmp_path):
     # Two runs: the IQM of (0.97, 0.90) is their mean; resamples give 0.90, 0.935 or 0.97.
     assert "| all conditions | 0.935 [0.900, 0.970] |" in text
     assert "(rounds.png)" in text and (tmp_path / "rounds.png").stat().st_size > 1000
+
+
+def test_training_curves_share_the_robot_steps_every_run_covers():
+    from train.multirun import training_curves
+
+    logged = [
+        ("a", {"tag": ([0, 100], [0.0, 1.0])}),  # rises linearly to 1 at step 100
+        ("b", {"tag": ([10, 50], [0.5, 0.5])}),  # starts later, stops earlier
+        ("c", {"other": ([0, 10], [1.0, 1.0])}),  # does not log the tag
+    ]
+    names, grid, curves = training_curves(logged, "tag", points=5)
+    assert names == ["a", "b"]
+    np.testing.assert_allclose(grid, [10, 20, 30, 40, 50])
+    np.testing.assert_allclose(curves, [[0.1, 0.2, 0.3, 0.4, 0.5], [0.5] * 5])
+    names, grid, curves = training_curves(logged, "missing")
+    assert names == [] and grid.size == 0 and curves.shape == (0, 0)

@@ -11,7 +11,8 @@ rates with their Wilson 95 % interval (:func:`swarm_env.evaluation.stats.format_
 runs, the interquartile mean (IQM, rliable's :func:`rliable.metrics.aggregate_iqm`) of the
 per-run success rates with a stratified-bootstrap 95 % interval (:func:`iqm_interval`), per
 condition and over all conditions; each run's training cost from its ``settings.json``; and,
-for DAgger runs, the validation success after each round (``OUT/rounds.png``).
+for DAgger runs, the validation success after each round (``OUT/rounds.png``); for PPO /
+MaskablePPO runs, their training curves from ``RUN/tb`` with the range over runs (``OUT/training.png``).
 The bootstrap is written here, as rliable's ``StratifiedBootstrap`` does it (runs resampled
 with replacement within each condition, percentile interval), because ``rliable.library``
 imports ``arch``, whose 7.2 release does not import under pandas 3::
@@ -144,6 +145,59 @@ def plot_rounds(runs: list[Path], path: Path) -> bool:
     return True
 
 
+#: The training-curve tags of :func:`plot_training`: (TensorBoard tag, axis label).
+TRAINING_CURVES = (
+    ("rollout/ep_rew_mean", "episode return per robot"),
+    ("charts/train_parked_fraction", "robots parked at episode end"),
+)
+
+
+def training_curves(
+    logged: list[tuple[str, dict[str, tuple[list[int], list[float]]]]], tag: str, points: int = 50
+) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """Runs' scalar ``tag`` on shared robot-steps: the runs that log it, the grid and ``(runs, points)`` values.
+
+    The grid spans from the latest first step to the earliest last step of those runs, so every
+    run is interpolated (never extrapolated) and the mean and range over runs are taken at equal
+    robot-steps. No run logs ``tag``: no names, an empty grid and a ``(0, 0)`` matrix.
+    """
+    series = [(name, scalars[tag]) for name, scalars in logged if scalars.get(tag, ([], []))[0]]
+    if not series:
+        return [], np.zeros(0), np.zeros((0, 0))
+    grid = np.linspace(max(s[0][0] for _, s in series), min(s[0][-1] for _, s in series), points)
+    curves = np.array([np.interp(grid, steps, values) for _, (steps, values) in series])
+    return [name for name, _ in series], grid, curves
+
+
+def plot_training(runs: list[Path], path: Path) -> bool:
+    """PPO / MaskablePPO training curves of the runs with a ``tb/`` folder: each run, the mean and the range.
+
+    Returns whether a figure was written (no run has TensorBoard logs: none).
+    """
+    from train.monitoring import read_scalars
+
+    logged = [(run.name, read_scalars(run / "tb")) for run in runs if any((run / "tb").rglob("events.out.tfevents.*"))]
+    if not logged:
+        return False
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(TRAINING_CURVES), figsize=(5 * len(TRAINING_CURVES), 3.5))
+    for ax, (tag, label) in zip(axes, TRAINING_CURVES, strict=True):
+        names, grid, curves = training_curves(logged, tag)
+        if not names:
+            continue
+        for name, curve in zip(names, curves, strict=True):
+            ax.plot(grid, curve, lw=0.8, alpha=0.6, label=name)
+        ax.fill_between(grid, curves.min(axis=0), curves.max(axis=0), alpha=0.2, label="range over runs")
+        ax.plot(grid, curves.mean(axis=0), color="k", lw=2, label="mean")
+        ax.set(xlabel="robot-steps", ylabel=label)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return True
+
+
 def main(argv: list[str] | None = None) -> int:
     """Evaluate the runs' missing episodes (unless ``--report-only``), then write ``OUT/RUNS.md``."""
     parser = argparse.ArgumentParser(prog="python -m train.multirun", description=__doc__.splitlines()[0])
@@ -166,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
     text = report(runs, conditions, args.title)
     if plot_rounds(runs, args.out / "rounds.png"):
         text += "\n![validation success after each round](rounds.png)\n"
+    elif plot_training(runs, args.out / "training.png"):
+        text += "\n![training curves over runs](training.png)\n"
     (args.out / "RUNS.md").write_text(text)
     print(text)
     return 0
