@@ -62,3 +62,31 @@ def test_warmup_is_a_callback_only_when_asked_and_rejects_bad_counts():
         TrainSettings(out="unused", algo="dagger", value_warmup=10)
     with pytest.raises(ValueError, match="value_warmup: expected a count >= 0"):
         ValueWarmup(-1)
+
+
+def test_temperature_keeps_every_most_probable_motion_and_flattens_the_distribution():
+    import torch
+
+    from train.warmup import soften_policy
+
+    model = _model("maskable-ppo")
+    obs = torch.as_tensor(
+        np.random.default_rng(1).normal(size=(256, model.observation_space.shape[0])), dtype=torch.float32
+    )
+    obs[:, 4] = obs[:, 4].abs()  # a distance
+    with torch.no_grad():
+        model.policy.action_net.weight.mul_(20.0)  # a sharp policy, as cloning leaves it
+        before = model.policy.get_distribution(obs).distribution.logits.clone()
+        soften_policy(model.policy, 4.0)
+        after = model.policy.get_distribution(obs).distribution.logits
+    # Logits are log-probabilities up to a constant per state: a temperature divides their differences by T.
+    np.testing.assert_allclose(
+        (after[:, 1] - after[:, 0]).numpy(), (before[:, 1] - before[:, 0]).numpy() / 4.0, rtol=1e-5, atol=1e-6
+    )
+    np.testing.assert_array_equal(after.argmax(dim=1).numpy(), before.argmax(dim=1).numpy())
+    assert after.exp().min() > before.exp().min()
+    for bad in (0.0, -1.0, True):
+        with pytest.raises(ValueError, match="init_temperature: expected a number > 0"):
+            soften_policy(model.policy, bad)
+    with pytest.raises(ValueError, match="init_temperature: needs --init"):
+        TrainSettings(out="unused", algo="maskable-ppo", init_temperature=3.0)

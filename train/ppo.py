@@ -110,6 +110,8 @@ class TrainSettings:
     """dagger: passes over all labels so far after each round"""
     init: str | None = None
     """start from the policy network of this model.zip: a dagger run's seeds ppo or maskable-ppo"""
+    init_temperature: float = 1.0
+    """divide the --init policy's logits by this: the same most probable motions, flatter sampling (train.warmup)"""
     value_warmup: int = 0
     """robot-steps at the start during which only the value network trains (train.warmup; 0: none)"""
     disturbance: str | None = None
@@ -188,7 +190,9 @@ class TrainSettings:
         for name in ("train_max_steps", "eval_max_steps"):
             if getattr(self, name) is not None:
                 check_int(name, getattr(self, name), 1)
-        for name in ("curriculum_arena", "learning_rate", "clip_range", "max_grad_norm"):
+        if self.init_temperature != 1.0 and (self.init is None or self.algo == "dagger"):
+            raise ValueError(f"init_temperature: needs --init and ppo / maskable-ppo, got {self.init_temperature!r}")
+        for name in ("curriculum_arena", "learning_rate", "clip_range", "max_grad_norm", "init_temperature"):
             check_number(name, getattr(self, name), positive=True)
         for name in ("curriculum_mix", "gamma", "gae_lambda", "dagger_beta"):
             if not 0.0 <= check_number(name, getattr(self, name)) <= 1.0:
@@ -313,8 +317,10 @@ def make_model(args: TrainSettings, adapter: ParkingVecEnv, stepped: VecEnv, out
     model.swarm_task = adapter.task_settings_dict()
     if args.init is not None:
         from train.policy import load_policy_weights
+        from train.warmup import soften_policy
 
         load_policy_weights(model, args.init)
+        soften_policy(model.policy, args.init_temperature)
     return model, env
 
 

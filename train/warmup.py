@@ -1,4 +1,6 @@
-"""``--value-warmup``: the first rollouts of a PPO / MaskablePPO run train the value network only.
+"""Starting PPO / MaskablePPO from a cloned policy: ``--value-warmup`` and ``--init-temperature``.
+
+``--value-warmup``: the first rollouts of a run train the value network only.
 
 A policy copied in with ``--init`` (a DAgger run's, :mod:`train.dagger`) comes with a value
 network that never learned: DAgger fits the action logits alone. PPO's first updates would then
@@ -7,6 +9,13 @@ labels are fitted to 99.5 %) a few such updates can undo what cloning learned. T
 freezes every policy parameter outside the value path while ``num_timesteps`` is within the
 warm-up, so those rollouts move only the critic (PPO's ratio stays 1, the clipped policy loss and
 the entropy bonus have no trainable input); afterwards the whole network trains as usual.
+
+``--init-temperature T``: the loaded policy's action logits are divided by ``T`` (its output
+layer's weights and bias), which keeps the most probable motion of every state, so the
+deterministic policy the evaluator runs is unchanged, and flattens the distribution PPO samples
+from. A cloned policy puts nearly all its probability on one motion (an entropy of about 0.013
+nats on the training states of a DAgger run's start): PPO's samples then almost never differ
+from that motion and its updates barely move it (approximate KL about 1e-4 per update).
 """
 
 from __future__ import annotations
@@ -68,3 +77,18 @@ class ValueWarmup(BaseCallback):
 
     def _on_training_end(self) -> None:
         set_actor_frozen(self.model.policy, False)  # the saved model trains as a whole if loaded again
+
+
+def soften_policy(policy: ActorCriticPolicy, temperature: float) -> None:
+    """Divide the policy's action logits by ``temperature`` (its output layer), keeping every argmax.
+
+    Raises:
+        ValueError: ``temperature`` is not a positive number.
+    """
+    import torch
+
+    if isinstance(temperature, bool) or not isinstance(temperature, (int, float)) or not temperature > 0:
+        raise ValueError(f"init_temperature: expected a number > 0, got {temperature!r}")
+    with torch.no_grad():
+        policy.action_net.weight.div_(temperature)
+        policy.action_net.bias.div_(temperature)
