@@ -9,13 +9,10 @@ No collision (the last check of *Guarantees*, which the joint sub-problem passes
 |---|---|---|---|---|---|
 | ``distributed``, robust strategy | holds | holds | not guaranteed | holds within 3 sigma | not guaranteed |
 
-Each cell holds at the sampling instants. Between them, along the arcs, not always, even without noise:
-in ``swarm-eval --controller distributed --scenario 'random:N=24,obstacles=8,seed=125' --workers 1`` (and with
-``--stall-steps 0``) robots 2 and 6 end step 723 on a face of each other's octagon, their discs 0.02 mm apart,
-and the moving robot's arc, 0.12 mm off its chord, takes the discs into contact in between (the env's swept
-clearance -0.0 m, a collision). Additive noise displaces spinning robots: ``swarm-eval --controller distributed
---strategy robust --scenario thesis crowd --disturbance additive --magnitude 0.2 --seeds 0..4 --workers 1``
-collides in 1/5 crowd episodes.
+Each cell holds at the sampling instants; without disturbance also along the arcs between them (the last check
+tests the planned arcs, :mod:`baselines.swept_check`). Additive noise displaces spinning robots: ``swarm-eval
+--controller distributed --strategy robust --scenario thesis crowd --disturbance additive --magnitude 0.2 --seeds 0..4
+--workers 1`` collides in 1/5 crowd episodes.
 """
 
 from __future__ import annotations
@@ -31,6 +28,7 @@ from baselines.mpc import NominalMPC, RobustMPC, StochasticMPC, SwitchingMPC
 from baselines.problem import MAX_SEQUENCES, SwitchingProblem
 from baselines.settings import StochasticSettings
 from baselines.standoff import GuidedCosts, Standoffs, solve_jointly
+from baselines.swept_check import ArcCheck
 from swarm_env.dynamics import step
 from swarm_env.evaluation.controller import SAFE_MOTION, Controller, Metric, Plan, build_settings
 from swarm_env.scenario import Scenario
@@ -145,15 +143,17 @@ class DistributedMPC(Controller):
     **Guarantees.** (i) *No collision, ever*, under no or bounded multiplicative disturbance
     with the robust strategy, when the robots start outside each other's polytopes and the
     communication radius is the default: after the rounds, a last check spins every robot whose
-    next position breaks an obstacle or pair constraint against the others' next positions, to a
-    fixpoint; spinning robots are never displaced and every moving robot keeps every (tightened)
-    constraint at the next step. The check runs after the joint sub-problem too, and does not
-    depend on how the plans were found. (ii) *Recursive feasibility* of each robot's problem in
-    sequential rounds without disturbance and with ``blocking = 1``: shifted plans are jointly
-    feasible, so each robot's shifted plan is a candidate, and the group's shifted plans are a
-    feasible point of the joint sub-problem. (iii) No optimality: the joint plan is a Nash-like
-    point of the priority order (a standoff's group: the joint optimum of the group, given the
-    others' plans), not the centralised optimum; no guarantee of reaching the goals.
+    next position breaks an obstacle or pair constraint against the others' next positions, or
+    whose planned arc to it meets another's or an obstacle (:mod:`baselines.swept_check`), to a
+    fixpoint; spinning robots are never displaced, every moving robot keeps every (tightened)
+    constraint at the next step and, without disturbance, no two arcs meet between the instants.
+    The check runs after the joint sub-problem too, and does not depend on how the plans were
+    found. (ii) *Recursive feasibility* of each robot's problem in sequential rounds without
+    disturbance and with ``blocking = 1``: shifted plans are jointly feasible, so each robot's
+    shifted plan is a candidate, and the group's shifted plans are a feasible point of the joint
+    sub-problem. (iii) No optimality: the joint plan is a Nash-like point of the priority order
+    (a standoff's group: the joint optimum of the group, given the others' plans), not the
+    centralised optimum; no guarantee of reaching the goals.
 
     Args:
         scenario: a :class:`Scenario`, a built-in name or a path.
@@ -182,6 +182,7 @@ class DistributedMPC(Controller):
         radius = self.settings.communication_radius
         self.communication_radius = contact if radius is None else radius
         self._guided = GuidedCosts(self.scenario, problem, self.settings)
+        self._arcs = ArcCheck(self.scenario)
         steps = self.settings.stall_steps
         self.standoffs = (
             Standoffs(
@@ -312,7 +313,7 @@ class DistributedMPC(Controller):
                     choice[i] = solve(i)
                     plans[i], plan_positions[i] = problem.sequences[choice[i]], positions[i, choice[i]]
                     resolved += 1
-        spun = self._spin_unsafe(poses, plans, plan_positions, feasible, choice, neighbours)
+        spun = self._spin_unsafe(poses, plans, plan_positions, feasible, choice, neighbours, order)
         self._plans = plans
         cost = float(costs[np.arange(len(poses)), choice].sum())
         info: dict[str, Any] = {"resolved": resolved, "spun": spun, "order": order, "standoff": group.tolist()}
@@ -372,29 +373,29 @@ class DistributedMPC(Controller):
         feasible: np.ndarray,
         choice: np.ndarray,
         neighbours: list[np.ndarray],
+        order: np.ndarray,
     ) -> list[int]:
-        """Spin every robot whose next step breaks a constraint, until none does (the safety net)."""
-        problem = self.problem
-        spun: list[int] = []
+        """Spin every robot whose next step breaks a constraint, or whose arc meets another's, until none does."""
+        problem, spun, rank = self.problem, [], np.argsort(order)
+
+        def spin(i: int) -> None:
+            plans[i], plan_positions[i], choice[i] = SAFE_MOTION, poses[i, :2], 0
+            spun.append(i)
+
         changed = True
         while changed:
-            changed = False
-            unc = problem.propagation.propagate(plans[:, :1])  # (N, 1) at the next step
+            count = len(spun)
+            unc, nxt = problem.propagation.propagate(plans[:, :1]), plan_positions[:, :1]  # (N, 1) at the next step
             for i in range(len(poses)):
                 if plans[i, 0] == SAFE_MOTION:
                     continue  # not displaced at the next step: the moving robots check against it
-                nb = neighbours[i]
-                ok = feasible[i, choice[i]]
+                nb, ok = neighbours[i], feasible[i, choice[i]]
                 if ok and len(nb):
-                    ok = bool(
-                        problem.pair_feasible(
-                            plan_positions[i][None, :1], unc[i][None], plan_positions[nb, :1], unc[nb]
-                        ).all()
-                    )
-                if not ok:
-                    plans[i] = SAFE_MOTION
-                    plan_positions[i] = poses[i, :2]
-                    choice[i] = 0
-                    spun.append(i)
-                    changed = True
+                    ok = problem.pair_feasible(nxt[i, None], unc[i, None], nxt[nb], unc[nb])
+                if not np.all(ok):
+                    spin(i)
+            if len(spun) == count:  # every next position keeps its constraints: now along the arcs to them
+                for i in self._arcs.dipping(poses, plans[:, 0], plan_positions[:, 0], rank).tolist():
+                    spin(i)
+            changed = len(spun) > count
         return spun
