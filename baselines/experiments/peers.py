@@ -98,8 +98,9 @@ def conditions(layouts: int, heldout: int, seeds: int, team12: int, team24: int)
         )  # fmt: skip
     if heldout:
         last = HELDOUT_FIRST + heldout - 1
+        which = "the 100" if heldout == 100 else f"the first {heldout} of the 100"
         out.append(
-            Condition("heldout", f"the first {heldout} of the 100 held-out random layouts (N = 3, 2 obstacles)",
+            Condition("heldout", f"{which} held-out random layouts (N = 3, 2 obstacles)",
                       f"random:N=3,obstacles=2,seed={HELDOUT_FIRST}..{last}")
         )  # fmt: skip
     for n, count in ((12, team12), (24, team24)):
@@ -190,10 +191,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: %(default)s)")
     parser.add_argument("--controllers", default=",".join(BEHAVIOURS), help="peers to run (default: %(default)s)")
     parser.add_argument("--actuations", default=",".join(ACTUATIONS), help="actuations to run (default: %(default)s)")
-    parser.add_argument("--layouts", type=int, default=5, help="thesis-like layouts, 0 for none (default: 5)")
-    parser.add_argument("--heldout", type=int, default=25, help="held-out layouts (of 100), 0 for none (default: 25)")
+    parser.add_argument("--layouts", type=int, default=20, help="thesis-like layouts, 0 for none (default: 20)")
+    parser.add_argument("--heldout", type=int, default=100, help="held-out layouts (of 100), 0 for none (default: 100)")
     parser.add_argument("--seeds", type=int, default=10, help="disturbance seeds on the thesis layout (default: 10)")
-    parser.add_argument("--team12", type=int, default=1, help="layouts of 12 robots (default: 1)")
+    parser.add_argument("--team12", type=int, default=3, help="layouts of 12 robots (default: 3)")
     parser.add_argument("--team24", type=int, default=1, help="layouts of 24 robots (default: 1)")
     parser.add_argument(
         "--scenario", action="append", help="run on these layouts instead of the standard conditions (repeatable)"
