@@ -80,11 +80,11 @@ def one_torch_thread() -> Iterator[None]:
 def unchecked_distributions() -> Iterator[None]:
     """Run the block with torch's checks of distribution arguments off, then restore the caller's setting.
 
-    The policy's distribution is built twice per step (sb3-contrib's masked categorical
-    normalises the logits, then again once masked), and each build checks its arguments: on a
-    team's batch the checks cost more than the network's forward pass (at N = 24, about 0.4 ms
-    of a 1 ms step). The checks never change a value, and :meth:`PPOController.plan` checks the
-    logits' finiteness itself, so a step gives the same motions and the same errors with them off.
+    The policy's distribution is built three times per step (sb3-contrib's masked categorical
+    normalises the logits, again without masks and once masked), and each build checks its
+    arguments: about 0.1 ms of a 24-robot team step of 1.4 ms (CPU time on this project's 2-core
+    machine). The checks never change a value, and :meth:`PPOController.plan` checks the logits'
+    finiteness itself, so a step gives the same motions and the same errors with them off.
     """
     before = Distribution._validate_args
     Distribution.set_default_validate_args(False)
