@@ -146,16 +146,33 @@ class ActionMasker:
             ok &= (margins >= self.reach[:, None]).all(axis=-1)
             near_obstacle = margins.min() < self.swept_reach + self.chord
         if nxt.shape[1] > 1:
-            rel = nxt[:, :, None, :, None, :] - nxt[:, None, :, None, :, :]  # (B, N_i, N_j, M, M', 2)
-            margins = (rel @ self.normals.T).max(axis=-1) - self.pair_rho  # (B, N_i, N_j, M, M')
-            needed = self.reach[:, None] + self.reach[None, :]  # (M, M')
-            ok &= ((margins >= needed) | ~self.others).all(axis=(2, 4))
-            near_pair = np.min(margins, where=self.others, initial=np.inf) < 2.0 * (self.swept_reach + self.chord)
+            b, i, j = self._near_pairs(poses[..., :2])
+            if len(b):
+                rel = nxt[b, i][:, :, None, :] - nxt[b, j][:, None, :, :]  # (Q, M, M', 2)
+                margins = (rel @ self.normals.T).max(axis=-1) - self.pair_rho  # (Q, M, M')
+                needed = self.reach[:, None] + self.reach[None, :]  # (M, M')
+                np.logical_and.at(ok, (b, i), (margins >= needed).all(axis=-1))
+                near_pair = margins.min() < 2.0 * (self.swept_reach + self.chord)
         if near_obstacle or near_pair:
             ok &= self._swept_safe(poses[..., :2], nxt, near_obstacle, near_pair)
         if self.spin_always:
             ok[..., SAFE_MOTION] = True
         return ok
+
+    def _near_pairs(self, start: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Indices ``(b, i, j)`` of the ordered pairs whose one-step margins might bind, from starts ``(B, N, 2)``.
+
+        A pair's margin after one step is at least ``|p_i' - p_j'| cos(pi / F) - 2 R`` (the
+        F-gon's faces are ``2 pi / F`` apart), and ``|p_i' - p_j'| >= d_ij - 2 chord``. Where that
+        bound exceeds both twice the largest reach (so every motion pair keeps its margin) and
+        ``2 (swept_reach + chord)`` (so the pair needs no look along the step), the pair changes
+        no mask: the rest are the only ones computed, which keeps a team of 96 from ``N^2 M^2``
+        work. Exact: the same masks as every pair (a tolerance of 1e-9 m keeps borderline pairs).
+        """
+        gap = start[:, :, None, :] - start[:, None, :, :]  # (B, N, N, 2)
+        floor = (np.hypot(gap[..., 0], gap[..., 1]) - 2.0 * self.chord) * np.cos(np.pi / len(self.normals))
+        binding = max(2.0 * float(self.reach.max()), 2.0 * (self.swept_reach + self.chord)) + self.pair_rho
+        return np.nonzero((floor <= binding + 1e-9) & self.others[None, :, :, 0, 0])
 
     def _swept_safe(self, start: np.ndarray, nxt: np.ndarray, obstacles: bool, pairs: bool) -> np.ndarray:
         """``(B, N, M)`` bool: the motions whose first step keeps every clearance ``>= 0`` throughout (swept).

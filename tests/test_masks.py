@@ -102,3 +102,32 @@ def test_torchrl_pettingzoo_wrapper_reads_the_masks():
     np.testing.assert_array_equal(
         env.reset()["robot", "action_mask"].numpy(), ActionMasker(raw.scenario)(raw.poses[None])[0] == 1
     )
+
+
+@pytest.mark.parametrize("n", [12, 48])
+@pytest.mark.parametrize("disturbance", ["none", "multiplicative", "additive"])
+def test_pruning_far_pairs_gives_the_masks_of_every_pair(n, disturbance, monkeypatch):
+    """Pairs too far apart to bind are skipped; masks of spread and crowded teams are those of all pairs."""
+    over = {} if disturbance == "none" else {"disturbance": disturbance, "distribution": "bounded", "magnitude": 0.05}
+    scenario = load_scenario(f"random:N={n},obstacles={n // 6},seed=31337").with_overrides(**over)
+    masker = ActionMasker(scenario)
+    rng = np.random.default_rng(n)
+    spread = scenario.starts + rng.normal(0.0, 0.05, (8, n, 3))
+    centre = rng.uniform(-1.0, 1.0, (8, 1, 2))
+    radius, angle = 0.15 * np.sqrt(n) * np.sqrt(rng.random((8, n))), rng.uniform(0, 2 * np.pi, (8, n))
+    crowded = np.concatenate(
+        [centre + np.stack([radius * np.cos(angle), radius * np.sin(angle)], -1), rng.uniform(-3, 3, (8, n, 1))], -1
+    )
+    poses = np.concatenate([spread, crowded])
+    pruned = masker.safe(poses)
+    skipped = n * (n - 1) * len(poses) - len(masker._near_pairs(poses[..., :2])[0])
+    monkeypatch.setattr(
+        masker,
+        "_near_pairs",
+        lambda start: np.nonzero(
+            np.broadcast_to(masker.others[None, :, :, 0, 0], start.shape[:1] + masker.others.shape[:2])
+        ),
+    )
+    np.testing.assert_array_equal(pruned, masker.safe(poses))
+    assert skipped > 0  # the spread teams have pairs far apart: the pruning did skip some
+    assert (~pruned).any()  # the crowded teams have masked motions: the pairs that bind were kept
