@@ -218,16 +218,41 @@ class PPOController(Controller):
         # model.predict's own steps, on the whole team's batch, with the logits checked between them (here,
         # not by torch's argument checks: they are off for the step, as importing torchrl leaves them anyway).
         policy = self.model.policy
-        tensor, _ = policy.obs_to_tensor(obs)
-        with one_torch_thread(), unchecked_distributions(), torch.no_grad():
-            distribution = policy.get_distribution(tensor, **self.predict_kwargs(poses))
-            finite = bool(torch.isfinite(distribution.distribution.logits).all())
-            # Sampling from non-finite logits raises torch's own error: the step's error is named first.
-            actions = distribution.get_actions(deterministic=self.settings.deterministic).numpy() if finite else None
+        if self.settings.deterministic:
+            actions, finite = self._mode(obs, self.predict_kwargs(poses).get("action_masks"))
+        else:
+            tensor, _ = policy.obs_to_tensor(obs)
+            with one_torch_thread(), unchecked_distributions(), torch.no_grad():
+                distribution = policy.get_distribution(tensor, **self.predict_kwargs(poses))
+                finite = bool(torch.isfinite(distribution.distribution.logits).all())
+                # Sampling from non-finite logits raises torch's own error: the step's error is named first.
+                actions = distribution.get_actions(deterministic=False).numpy() if finite else None
         if not finite:
             raise self._logits_error(obs) or ValueError(f"{self.name}: {self.settings.model!r}: non-finite logits")
         cost = float(np.sum((np.asarray(poses)[:, :2] - self.scenario.goals) ** 2))
         return Plan(np.asarray(actions, dtype=np.int64).reshape(-1, 1), cost, "feasible")
+
+    def _mode(self, obs: np.ndarray, masks: np.ndarray | None) -> tuple[np.ndarray | None, bool]:
+        """The library's deterministic motions at ``obs`` and whether the logits are finite.
+
+        ``predict(deterministic=True)`` takes the argmax of the (masked) categorical's
+        probabilities; building that distribution normalises the logits three times through
+        torch's ``Categorical`` (a third of a 24-robot team step). These are the same operations
+        in the same order (normalise, mask with -1e8, normalise, softmax, argmax), so the
+        motions are the library's bit for bit (``tests/test_policy_batch.py``), at half the cost.
+        """
+        policy = self.model.policy
+        with one_torch_thread(), torch.no_grad():
+            tensor = torch.as_tensor(obs).float()  # obs_to_tensor's preprocessing of a Box observation
+            features = BaseModel.extract_features(policy, tensor, policy.pi_features_extractor)
+            logits = policy.action_net(policy.mlp_extractor.forward_actor(features))
+            logits = logits - logits.logsumexp(dim=-1, keepdim=True)
+            if masks is not None:
+                masked = torch.where(torch.as_tensor(masks, dtype=torch.bool), logits, torch.tensor(-1e8))
+                logits = masked - masked.logsumexp(dim=-1, keepdim=True)
+            if not bool(torch.isfinite(logits).all()):  # the distribution's logits, as the sampling path checks
+                return None, False
+            return torch.softmax(logits, dim=-1).argmax(dim=1).numpy(), True
 
     def _logits_error(self, obs: np.ndarray) -> ValueError | None:
         """The error for non-finite action logits at ``obs`` (the policy's own layers), or ``None``."""
