@@ -194,8 +194,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--layouts", type=int, default=20, help="thesis-like layouts, 0 for none (default: 20)")
     parser.add_argument("--heldout", type=int, default=100, help="held-out layouts (of 100), 0 for none (default: 100)")
     parser.add_argument("--seeds", type=int, default=10, help="disturbance seeds on the thesis layout (default: 10)")
-    parser.add_argument("--team12", type=int, default=3, help="layouts of 12 robots (default: 3)")
-    parser.add_argument("--team24", type=int, default=1, help="layouts of 24 robots (default: 1)")
+    parser.add_argument("--team12", type=int, default=5, help="layouts of 12 robots (default: 5)")
+    parser.add_argument("--team24", type=int, default=3, help="layouts of 24 robots (default: 3)")
     parser.add_argument(
         "--scenario", action="append", help="run on these layouts instead of the standard conditions (repeatable)"
     )
