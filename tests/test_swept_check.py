@@ -215,7 +215,7 @@ def test_spinning_to_a_fixpoint_leaves_no_pair_of_arcs_below_zero_and_spins_only
 )
 def test_layouts_whose_arcs_dipped_between_the_instants_run_without_collision(name, settings):
     # 8/125: robots 2 and 6 at step 723, a robot's arc along the other's octagon face; 8/139 (the protocol
-    # alone): a robot's arc and an obstacle. About 12 s and 18 s of 24 robots each.
+    # alone): a robot's arc and an obstacle. About 6 s and 8 s of 24 robots each on an idle core.
     scenario = load_scenario(name)
     record = run_episode(DistributedMPC(scenario, **settings), scenario, 0).record
     assert record["collisions"] == 0
