@@ -12,13 +12,13 @@ from train.ppo import TrainSettings, make_callbacks, make_env, make_model  # noq
 from train.warmup import ValueWarmup, value_parameters  # noqa: E402
 
 
-def _model(algo: str):
+def _model(algo: str, out: Path):
     # A constant learning rate: annealed, the last rollout's update would have step size 0.
     args = TrainSettings(
         out="unused", algo=algo, n_envs=1, n_steps=16, batch_size=16, n_epochs=2, seed=3, anneal_lr=False
     )
     adapter, stepped = make_env(args, load_scenario("thesis"))
-    model, _ = make_model(args, adapter, stepped, Path("unused"))
+    model, _ = make_model(args, adapter, stepped, out)  # learn() writes its TensorBoard logs under out
     return model
 
 
@@ -31,8 +31,8 @@ def _moved(before: dict[str, np.ndarray], model) -> set[str]:
 
 
 @pytest.mark.parametrize("algo", ["ppo", "maskable-ppo"])
-def test_warmup_moves_only_the_value_network_then_everything(algo):
-    model = _model(algo)
+def test_warmup_moves_only_the_value_network_then_everything(algo, tmp_path):
+    model = _model(algo, tmp_path)
     names = dict(model.policy.named_parameters())
     value = {name for name, p in names.items() if any(p is q for q in value_parameters(model.policy))}
     # The value MLP's two layers and the value head, weights and biases.
@@ -64,12 +64,12 @@ def test_warmup_is_a_callback_only_when_asked_and_rejects_bad_counts():
         ValueWarmup(-1)
 
 
-def test_temperature_keeps_every_most_probable_motion_and_flattens_the_distribution():
+def test_temperature_keeps_every_most_probable_motion_and_flattens_the_distribution(tmp_path):
     import torch
 
     from train.warmup import soften_policy
 
-    model = _model("maskable-ppo")
+    model = _model("maskable-ppo", tmp_path)
     obs = torch.as_tensor(
         np.random.default_rng(1).normal(size=(256, model.observation_space.shape[0])), dtype=torch.float32
     )
