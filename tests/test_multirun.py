@@ -76,3 +76,15 @@ def test_training_curves_share_the_robot_steps_every_run_covers():
     np.testing.assert_allclose(curves, [[0.1, 0.2, 0.3, 0.4, 0.5], [0.5] * 5])
     names, grid, curves = training_curves(logged, "missing")
     assert names == [] and grid.size == 0 and curves.shape == (0, 0)
+
+
+def test_report_marks_a_cost_the_run_did_not_record(tmp_path):
+    folder = tmp_path / "ref" / "comparison"
+    folder.mkdir(parents=True)
+    with gzip.open(folder / "heldout.jsonl.gz", "wt") as f:
+        f.writelines(json.dumps(_line(k, True, 0)) + "\n" for k in range(4))
+    (tmp_path / "ref" / "settings.json").write_text(json.dumps({"settings": {"seed": 1}, "timesteps_done": 999984}))
+    assert main(["--out", str(tmp_path), "--runs", "ref", "--conditions", "heldout", "--report-only"]) == 0
+    # Wilson for 4 of 4: [4 / (4 + z^2), 1]; for 0 of 4: [0, z^2 / (4 + z^2)], z^2 = 3.84.
+    row = "| ref | 1 | 100 % [51, 100] (n = 4) / 0 % [0, 49] (n = 4) | — | 999984 | — |"
+    assert row in (tmp_path / "RUNS.md").read_text()

@@ -102,10 +102,10 @@ def report(runs: list[Path], conditions: list[str], title: str) -> str:
             collided = sum(line["collisions"] > 0 for line in found)
             success[i, j] = ok / n if n else np.nan
             cols.append(f"{format_rate(ok, n)} / {format_rate(collided, n)}")
-        calls = "—" if cost["expert_calls"] is None else cost["expert_calls"]
+        wall, calls = ("—" if cost[key] is None else cost[key] for key in ("wall_s", "expert_calls"))
         rows.append(
             f"| {run.name} | {cost['seed']} | " + " | ".join(cols)
-            + f" | {cost['wall_s']} | {cost['robot_steps']} | {calls} |"
+            + f" | {wall} | {cost['robot_steps']} | {calls} |"
         )  # fmt: skip
     iqm = [
         f"| {texts[c]} | " + "{:.3f} [{:.3f}, {:.3f}]".format(*iqm_interval(success[:, [j]])) + " |"
