@@ -164,13 +164,13 @@ def test_controller_predicts_on_one_torch_thread_and_restores_the_callers_settin
         controller = PPOController("thesis", model=trained / "model.zip")
         assert torch.get_num_threads() == 2  # the constructor changes nothing global
         seen = []
-        distribution = controller.model.policy.get_distribution  # the policy's forward pass of every step
+        forward = controller.model.policy.mlp_extractor.forward_actor  # the policy's forward pass of every step
 
         def spy(*args, **kwargs):
             seen.append(torch.get_num_threads())
-            return distribution(*args, **kwargs)
+            return forward(*args, **kwargs)
 
-        controller.model.policy.get_distribution = spy
+        controller.model.policy.mlp_extractor.forward_actor = spy
         controller.plan(load_scenario("thesis").starts)
         assert seen == [1] and torch.get_num_threads() == 2
     finally:

@@ -31,7 +31,6 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BaseModel
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-from torch.distributions import Distribution
 
 from swarm_env.evaluation.controller import Controller, Plan, build_settings
 from swarm_env.masks import ActionMasker
@@ -74,24 +73,6 @@ def one_torch_thread() -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(before)
-
-
-@contextmanager
-def unchecked_distributions() -> Iterator[None]:
-    """Run the block with torch's checks of distribution arguments off, then restore the caller's setting.
-
-    The policy's distribution is built three times per step (sb3-contrib's masked categorical
-    normalises the logits, again without masks and once masked), and each build checks its
-    arguments: about 0.1 ms of a 24-robot team step of 1.4 ms (CPU time on this project's 2-core
-    machine). The checks never change a value, and :meth:`PPOController.plan` checks the logits'
-    finiteness itself, so a step gives the same motions and the same errors with them off.
-    """
-    before = Distribution._validate_args
-    Distribution.set_default_validate_args(False)
-    try:
-        yield
-    finally:
-        Distribution.set_default_validate_args(before)
 
 
 def load_model(model: str | Path | BaseAlgorithm, algorithm: type[BaseAlgorithm] = PPO) -> BaseAlgorithm:
@@ -216,14 +197,17 @@ class PPOController(Controller):
                 f"({value}) at poses {np.asarray(poses)[bad[0]].tolist()}"
             )
         # model.predict's own steps, on the whole team's batch, with the logits checked between them (here,
-        # not by torch's argument checks: they are off for the step, as importing torchrl leaves them anyway).
+        # not only by torch's argument checks: importing torchrl switches those off for the whole process).
         policy = self.model.policy
         if self.settings.deterministic:
             actions, finite = self._mode(obs, self.predict_kwargs(poses).get("action_masks"))
         else:
             tensor, _ = policy.obs_to_tensor(obs)
-            with one_torch_thread(), unchecked_distributions(), torch.no_grad():
-                distribution = policy.get_distribution(tensor, **self.predict_kwargs(poses))
+            with one_torch_thread(), torch.no_grad():
+                try:
+                    distribution = policy.get_distribution(tensor, **self.predict_kwargs(poses))
+                except ValueError as error:  # torch's argument checks, where on, refuse non-finite logits
+                    raise self._logits_error(obs) or error from None
                 finite = bool(torch.isfinite(distribution.distribution.logits).all())
                 # Sampling from non-finite logits raises torch's own error: the step's error is named first.
                 actions = distribution.get_actions(deterministic=False).numpy() if finite else None
@@ -275,7 +259,7 @@ class PPOController(Controller):
     def probabilities(self, poses: np.ndarray) -> np.ndarray:
         """``(N, M)``: the policy's probability of each motion for each robot (a safety shield's tie-break)."""
         obs, _ = self.model.policy.obs_to_tensor(self.observations(poses))
-        with one_torch_thread(), unchecked_distributions(), torch.no_grad():
+        with one_torch_thread(), torch.no_grad():
             distribution = self.model.policy.get_distribution(obs, **self.predict_kwargs(poses))
             return distribution.distribution.probs.numpy().astype(np.float64)
 
