@@ -2,7 +2,8 @@
 
 ``make_scenario`` builds a small validated scenario on the thesis robot (one place for the
 "thesis dict with other robots and obstacles" that many tests need); ``thesis`` is the built-in
-scenario. Closed-loop outcome tests carry the ``slow`` marker: ``pytest -m "not slow"`` skips
+scenario; ``distribution_checks`` runs a test with torch's checks of distribution arguments on and
+off. Closed-loop outcome tests carry the ``slow`` marker: ``pytest -m "not slow"`` skips
 them while iterating; the README's test command runs everything.
 """
 
@@ -43,3 +44,14 @@ def build_scenario(
 @pytest.fixture
 def make_scenario() -> Callable[..., Scenario]:
     return build_scenario
+
+
+@pytest.fixture(params=[True, False], ids=["validated", "unvalidated"])
+def distribution_checks(request):
+    """torch's checks of distribution arguments on, and off (as importing torchrl leaves them); the setting restored."""
+    from torch.distributions import Distribution
+
+    before = Distribution._validate_args
+    Distribution.set_default_validate_args(request.param)
+    yield request.param
+    Distribution.set_default_validate_args(before)

@@ -35,17 +35,6 @@ def states():
     return scenario, found
 
 
-@pytest.fixture(params=[True, False], ids=["validated", "unvalidated"])
-def checks(request):
-    """torch's checks of distribution arguments on and off for the library's path; the setting restored."""
-    from torch.distributions import Distribution
-
-    before = Distribution._validate_args
-    Distribution.set_default_validate_args(request.param)
-    yield request.param
-    Distribution.set_default_validate_args(before)
-
-
 def _library(controller, poses, deterministic, generator_seed=None):
     """sb3-contrib's ``MaskablePPO.predict`` path on the same observation and masks: the motions and probabilities."""
     import torch
@@ -60,7 +49,7 @@ def _library(controller, poses, deterministic, generator_seed=None):
     return np.asarray(motions), probs.numpy().astype(np.float64)
 
 
-def test_the_team_step_gives_the_librarys_motions_and_probabilities(states, checks):
+def test_the_team_step_gives_the_librarys_motions_and_probabilities(states, distribution_checks):
     from torch.distributions import Distribution
 
     from train.policy import MaskablePPOController
@@ -74,12 +63,12 @@ def test_the_team_step_gives_the_librarys_motions_and_probabilities(states, chec
         assert plan.motions.shape == (24, 1) and plan.status == "feasible"
         np.testing.assert_array_equal(plan.motions[:, 0], motions)
         np.testing.assert_array_equal(controller.probabilities(poses), probs)
-        assert Distribution._validate_args is checks  # the caller's setting, restored after the step
+        assert Distribution._validate_args is distribution_checks  # the caller's setting, restored after the step
         moved.update(motions.tolist())
     assert moved == {0, 1}  # the states exercise both of the robot's motions (spin, drive), not one repeated
 
 
-def test_a_sampling_team_step_draws_what_the_library_draws_from_the_same_generator(states, checks):
+def test_a_sampling_team_step_draws_what_the_library_draws_from_the_same_generator(states, distribution_checks):
     import torch
 
     from train.policy import MaskablePPOController
@@ -92,7 +81,7 @@ def test_a_sampling_team_step_draws_what_the_library_draws_from_the_same_generat
         np.testing.assert_array_equal(controller.plan(poses).motions[:, 0], motions)
 
 
-def test_a_sampling_step_from_overflowing_logits_names_the_policy_not_torchs_sampler(checks):
+def test_a_sampling_step_from_overflowing_logits_names_the_policy_not_torchs_sampler(distribution_checks):
     import torch
 
     from train.policy import MaskablePPOController

@@ -183,17 +183,6 @@ def test_a_policy_with_nan_weights_is_refused_when_it_loads_in_one_line(name, tm
     )
 
 
-@pytest.fixture(params=[True, False], ids=["validated", "unvalidated"])
-def distribution_checks(request):
-    """torch's checks of distribution arguments on, and off (as importing torchrl leaves them)."""
-    from torch.distributions import Distribution
-
-    before = Distribution._validate_args
-    Distribution.set_default_validate_args(request.param)
-    yield request.param
-    Distribution.set_default_validate_args(before)
-
-
 @pytest.mark.parametrize("name", sorted(POLICIES))
 def test_a_policy_whose_logits_overflow_fails_its_steps_naming_itself_and_the_value(name, distribution_checks):
     import torch
