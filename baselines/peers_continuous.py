@@ -36,16 +36,10 @@ from swarm_env.evaluation.report import round_or_none
 from swarm_env.evaluation.runner import constraint_violations
 from swarm_env.evaluation.sweep import LINE_SCHEMA, EpisodeTask
 from swarm_env.geometry import min_clearances
-from swarm_env.scenario import Scenario, load_scenario
+from swarm_env.scenario import Scenario
 
 #: Polytope faces of the constraint-violation count, as the evaluator's default controller.
 FACES = 8
-
-
-def task_scenario(task: EpisodeTask) -> Scenario:
-    """The scenario of ``task``, its disturbance overrides applied."""
-    scenario = load_scenario(task.scenario)
-    return scenario.with_overrides(**task.overrides) if task.overrides else scenario
 
 
 def run_continuous_episode(
@@ -125,7 +119,7 @@ def continuous_episode(task: EpisodeTask) -> tuple[dict[str, Any], np.ndarray]:
         raise ValueError(f"controller: the continuous reference runs {sorted(BEHAVIOURS)}, got {task.controller!r}")
     if task.wrapper is not None:
         raise ValueError(f"wrapper: the continuous reference has no motions to shield, got {task.wrapper!r}")
-    scenario = task_scenario(task)
+    scenario = task.load_scenario()
     settings = build_settings(PeerSettings, task.controller, scenario, dict(task.settings))
     return run_continuous_episode(BEHAVIOURS[task.controller], scenario, settings, task.seed, task.max_steps)
 

@@ -27,7 +27,7 @@ from typing import Any
 
 from swarm_env.evaluation.registry import controller_class, split_name
 from swarm_env.evaluation.sweep import EpisodeTask
-from swarm_env.scenario import load_scenario
+from swarm_env.scenario import Scenario
 
 #: The values of ``--actuation``, the default first.
 ACTUATIONS = ("motions", "continuous")
@@ -103,12 +103,10 @@ def label(name: str, actuation: str) -> str:
     return f"{name} ({CONTINUOUS})" if actuation == CONTINUOUS else name
 
 
-def plot_continuous(task: EpisodeTask, path: Path, title: str) -> None:
-    """Rerun the continuous episode of ``task`` (same seed, same bits) and draw it at ``path``."""
+def plot_continuous(task: EpisodeTask, scenario: Scenario, path: Path, title: str) -> None:
+    """Rerun the continuous episode of ``task`` on its ``scenario`` (same seed, same bits) and draw it at ``path``."""
     from swarm_env.evaluation.plots import plot_episode
     from swarm_env.evaluation.runner import Episode
 
-    scenario = load_scenario(task.scenario)
-    scenario = scenario.with_overrides(**task.overrides) if task.overrides else scenario
     record, trajectory = reference_module(task.controller).continuous_episode(task)
     plot_episode(Episode(record, trajectory), scenario, path, title=title)

@@ -372,14 +372,13 @@ def _plot(
     from swarm_env.evaluation.plots import plot_episode
 
     task = next(t for t in tasks if t.controller == name and t.group == group)
-    scenario = load_scenario(task.scenario)
-    scenario = scenario.with_overrides(**task.overrides) if task.overrides else scenario
+    scenario = task.load_scenario()
     if several:
         label = "".join(c if c.isalnum() else "_" for c in f"{split_name(name)[0]}_{group}").strip("_")
         path = path.with_name(f"{path.stem}_{label}{path.suffix}")
     title = f"{actuation.label(controller.name, actuated)} on {scenario.name}"
     if actuated != "motions":
-        actuation.plot_continuous(task, path, title)
+        actuation.plot_continuous(task, scenario, path, title)
         return
     plot_episode(run_episode(controller, scenario, task.seed, max_steps=task.max_steps), scenario, path, title=title)
 

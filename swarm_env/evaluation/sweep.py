@@ -67,6 +67,11 @@ class EpisodeTask:
     max_steps: int | None = None
     wrapper: str | None = None
 
+    def load_scenario(self) -> Scenario:
+        """The task's scenario with its disturbance overrides applied."""
+        scenario = load_scenario(self.scenario)
+        return scenario.with_overrides(**self.overrides) if self.overrides else scenario
+
     @property
     def key(self) -> str:
         """Identity of the episode in a results file (the group is a label, not part of it)."""
@@ -127,9 +132,7 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
         [task.controller, task.scenario, task.settings, task.overrides, task.wrapper], default=_jsonable
     )
     if _WORKER_CACHE.get("key") != build_key:
-        scenario = load_scenario(task.scenario)
-        if task.overrides:
-            scenario = scenario.with_overrides(**task.overrides)
+        scenario = task.load_scenario()
         controller = build(task.controller, scenario, task.settings, task.wrapper)
         _WORKER_CACHE.update(key=build_key, scenario=scenario, controller=controller)
     episode = run_episode(_WORKER_CACHE["controller"], _WORKER_CACHE["scenario"], task.seed, max_steps=task.max_steps)
