@@ -225,11 +225,8 @@ class PPOController(Controller):
         in the same order (normalise, mask with -1e8, normalise, softmax, argmax), so the
         motions are the library's bit for bit (``tests/test_policy_batch.py``), at half the cost.
         """
-        policy = self.model.policy
         with one_torch_thread(), torch.no_grad():
-            tensor = torch.as_tensor(obs).float()  # obs_to_tensor's preprocessing of a Box observation
-            features = BaseModel.extract_features(policy, tensor, policy.pi_features_extractor)
-            logits = policy.action_net(policy.mlp_extractor.forward_actor(features))
+            logits = self._actor_logits(torch.as_tensor(obs).float())  # obs_to_tensor's preprocessing of a Box
             logits = logits - logits.logsumexp(dim=-1, keepdim=True)
             if masks is not None:
                 masked = torch.where(torch.as_tensor(masks, dtype=torch.bool), logits, torch.tensor(-1e8))
@@ -238,13 +235,18 @@ class PPOController(Controller):
                 return None, False
             return torch.softmax(logits, dim=-1).argmax(dim=1).numpy(), True
 
+    def _actor_logits(self, tensor: torch.Tensor) -> torch.Tensor:
+        """The policy's raw action logits at an observation batch: its feature extractor, actor net and action head."""
+        policy = self.model.policy
+        features = BaseModel.extract_features(policy, tensor, policy.pi_features_extractor)
+        return policy.action_net(policy.mlp_extractor.forward_actor(features))
+
     def _logits_error(self, obs: np.ndarray) -> ValueError | None:
         """The error for non-finite action logits at ``obs`` (the policy's own layers), or ``None``."""
         policy = self.model.policy
         tensor, _ = policy.obs_to_tensor(obs)
         with one_torch_thread(), torch.no_grad():
-            features = BaseModel.extract_features(policy, tensor, policy.pi_features_extractor)
-            logits = policy.action_net(policy.mlp_extractor.forward_actor(features)).numpy()
+            logits = self._actor_logits(tensor).numpy()
         bad = np.flatnonzero(~np.isfinite(logits).all(axis=1))
         if not bad.size:
             return None
