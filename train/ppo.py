@@ -181,11 +181,8 @@ class TrainSettings:
             raise ValueError("out: an output directory is required, got ''")
         for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "eval_episodes", "dagger_epochs"):
             check_int(name, getattr(self, name), 1)
-        counts = (
-            *("eval_every", "checkpoint_every", "seed", "curriculum_max_obstacles", "eval_random", "dagger_rounds"),
-            "value_warmup",
-        )
-        for name in counts:
+        counts = ("eval_every", "checkpoint_every", "seed", "curriculum_max_obstacles", "eval_random", "dagger_rounds")
+        for name in (*counts, "value_warmup"):
             check_int(name, getattr(self, name), 0)
         for name in ("train_max_steps", "eval_max_steps"):
             if getattr(self, name) is not None:
