@@ -38,8 +38,10 @@ BOOTSTRAP_REPS = 10_000
 BOOTSTRAP_SEED = 0
 
 
-def iqm_interval(scores: np.ndarray, reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED) -> list[float]:
-    """``[IQM, lo, hi]`` of a ``(runs, tasks)`` score matrix: the IQM and its stratified-bootstrap 95 % interval.
+def stratified_resamples(scores: np.ndarray, reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED) -> np.ndarray:
+    """``(reps, runs, tasks)``: the stratified bootstrap's resamples of a ``(runs, tasks)`` score matrix.
+
+    Each task's runs are resampled with replacement on their own (rliable's ``StratifiedBootstrap``).
 
     Raises:
         ValueError: ``scores`` is not a non-empty 2-D matrix.
@@ -48,10 +50,18 @@ def iqm_interval(scores: np.ndarray, reps: int = BOOTSTRAP_REPS, seed: int = BOO
     if scores.ndim != 2 or scores.size == 0:
         raise ValueError(f"scores: expected a (runs, tasks) matrix, got shape {scores.shape}")
     runs, tasks = scores.shape
-    rng = np.random.default_rng(seed)
-    picks = rng.integers(runs, size=(reps, runs, tasks))  # each task's runs resampled on their own
-    resampled = np.take_along_axis(np.broadcast_to(scores, (reps, runs, tasks)), picks, axis=1)
-    estimates = [aggregate_iqm(sample) for sample in resampled]
+    picks = np.random.default_rng(seed).integers(runs, size=(reps, runs, tasks))
+    return np.take_along_axis(np.broadcast_to(scores, (reps, runs, tasks)), picks, axis=1)
+
+
+def iqm_interval(scores: np.ndarray, reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED) -> list[float]:
+    """``[IQM, lo, hi]`` of a ``(runs, tasks)`` score matrix: the IQM and its stratified-bootstrap 95 % interval.
+
+    Raises:
+        ValueError: ``scores`` is not a non-empty 2-D matrix.
+    """
+    scores = np.asarray(scores, dtype=np.float64)
+    estimates = [aggregate_iqm(sample) for sample in stratified_resamples(scores, reps, seed)]
     lo, hi = np.percentile(estimates, [2.5, 97.5])
     return [float(aggregate_iqm(scores)), float(lo), float(hi)]
 

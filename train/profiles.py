@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from train.comparison import CONDITIONS, parse_conditions
-from train.multirun import BOOTSTRAP_REPS, BOOTSTRAP_SEED, run_cells
+from train.multirun import BOOTSTRAP_REPS, BOOTSTRAP_SEED, run_cells, stratified_resamples
 
 #: Thresholds of the table (the figure draws 201 from 0 to 1).
 TABLE_TAUS = np.round(np.arange(0.0, 1.0, 0.1), 1)
@@ -40,12 +40,7 @@ def profile_band(
     scores: np.ndarray, taus: np.ndarray, reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(lo, hi)``: the stratified-bootstrap 95 % band of :func:`profile` at each threshold."""
-    scores = np.asarray(scores, dtype=np.float64)
-    profile(scores, taus)  # validates the shape
-    runs, tasks = scores.shape
-    picks = np.random.default_rng(seed).integers(runs, size=(reps, runs, tasks))
-    resampled = np.take_along_axis(np.broadcast_to(scores, (reps, runs, tasks)), picks, axis=1)
-    curves = (resampled[..., None] > np.asarray(taus)).mean(axis=(1, 2))  # (reps, taus)
+    curves = (stratified_resamples(scores, reps, seed)[..., None] > np.asarray(taus)).mean(axis=(1, 2))  # (reps, taus)
     lo, hi = np.percentile(curves, [2.5, 97.5], axis=0)
     return lo, hi
 
