@@ -114,14 +114,16 @@ class Rollouts:
     forced: int = 0
 
 
-def _start(curriculum: Curriculum, expert: str | None, rng: np.random.Generator, max_steps: int | None, fixed: dict):
-    """A new episode slot: a drawn scenario, its simulator reset with a drawn seed, its expert."""
+def _start(
+    curriculum: Curriculum, expert: str | None, rng: np.random.Generator, max_steps: int | None, fixed: dict, task: dict
+):
+    """A new episode slot: a drawn scenario, its simulator (``task``'s settings) reset with a drawn seed, its expert."""
     from swarm_env.batched import BatchedParking
 
     scenario, _ = curriculum.draw(rng)
     if fixed:
         scenario = scenario.with_overrides(**fixed)
-    overrides: dict[str, Any] = {"action_mask": True}
+    overrides: dict[str, Any] = {**task, "action_mask": True}
     if max_steps is not None:
         overrides["max_steps"] = max_steps
     sim = BatchedParking(scenario, 1, autoreset=False, **overrides)
@@ -143,6 +145,7 @@ def collect(
     slots: int = 8,
     max_steps: int | None = None,
     fixed: dict[str, Any] | None = None,
+    task: dict[str, Any] | None = None,
 ) -> Rollouts:
     """Run episodes of the curriculum until ``robot_steps`` robot-steps, the expert labelling every state.
 
@@ -156,8 +159,10 @@ def collect(
         slots: episodes stepped together (the learner acts on all of them in one call).
         max_steps: episode cap (``None``: the scenario's).
         fixed: disturbance overrides applied to every episode (``None``: the curriculum's).
+        task: the env's observation, reward and episode-end arguments (``None``: its defaults;
+            :meth:`train.ppo.TrainSettings.task_overrides`).
     """
-    running = [_start(curriculum, expert, rng, max_steps, fixed or {}) for _ in range(slots)]
+    running = [_start(curriculum, expert, rng, max_steps, fixed or {}, task or {}) for _ in range(slots)]
     out = Rollouts(Labels(np.zeros((0, 0), np.float32), np.zeros((0, 0), bool), np.zeros(0, np.int64)))
     parts: list[Labels] = []
     while out.robot_steps < robot_steps:
@@ -184,7 +189,7 @@ def collect(
                 out.episodes += 1
                 out.parked += int(infos["parked"][0].all())
                 out.collided += int(infos["collided"][0].any())
-                running[k] = _start(curriculum, expert, rng, max_steps, fixed or {})
+                running[k] = _start(curriculum, expert, rng, max_steps, fixed or {}, task or {})
             else:
                 slot.observations, slot.masks = obs[0], infos["action_mask"][0].astype(bool)
     labels = Labels.concatenate(parts)
@@ -321,7 +326,7 @@ def train_dagger(args: TrainSettings) -> dict[str, Any]:
         beta = 1.0 if r == 0 else args.dagger_beta**r
         rollouts = collect(
             curriculum, learner if r else None, args.expert, per_round, beta, rng, args.n_envs,
-            args.train_max_steps, fixed,
+            args.train_max_steps, fixed, args.task_overrides(),
         )  # fmt: skip
         fresh = agreement(learner, rollouts.labels) if len(rollouts.labels.motions) else float("nan")
         parts.append(rollouts.labels)

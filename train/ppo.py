@@ -50,6 +50,7 @@ from swarm_env.disturbances import disturbance_kinds
 from swarm_env.evaluation.flags import add_dataclass_arguments
 from swarm_env.noise import distribution_names
 from swarm_env.scenario import Scenario, load_scenario
+from swarm_env.task import TaskSettings
 from swarm_env.validation import check_choice, check_int, check_number
 from train.curriculum import DISTURBANCES
 
@@ -63,9 +64,16 @@ if TYPE_CHECKING:
     from train.policy import PPOController
 
 Algorithm = Literal["ppo", "maskable-ppo", "dagger"]
+CollisionMode = Literal["terminate", "continue"]
 Curriculum = Literal["none", "random"]
 ALGORITHMS: tuple[str, ...] = typing.get_args(Algorithm)
 CURRICULA: tuple[str, ...] = typing.get_args(Curriculum)
+
+#: The TaskSettings fields that are flags of swarm-train (action_mask follows from --algo and --shield).
+TASK_FIELDS = (
+    "collision", "n_neighbors", "n_obstacles_observed", "progress_weight", "park_bonus", "time_penalty",
+    "collision_penalty",
+)  # fmt: skip
 
 #: Top-level modules of the ``rl`` extra, and how to install it (torch's CPU wheel first).
 RL_MODULES = ("torch", "stable_baselines3", "sb3_contrib", "tensorboard")
@@ -125,6 +133,20 @@ class TrainSettings:
     """execute the shielded motions in training (SPEC section 10) and evaluate behind the shield"""
     train_max_steps: int | None = None
     """episode length in training; unset: the scenario's max_steps"""
+    collision: CollisionMode = "terminate"
+    """episode end in training: terminate at the first collision, or continue (penalised at every step)"""
+    n_neighbors: int = 3
+    """robots observed per robot, the nearest ones (zero-padded); saved with the model, evaluation observes the same"""
+    n_obstacles_observed: int = 3
+    """obstacles observed per robot, the nearest surfaces (zero-padded); saved with the model"""
+    progress_weight: float = 1.0
+    """reward per step of progress to the goal (in units of the largest one-step displacement)"""
+    park_bonus: float = 10.0
+    """reward on entering the goal tolerance (taken back on leaving it)"""
+    time_penalty: float = 0.01
+    """cost per step of each robot not parked"""
+    collision_penalty: float = 20.0
+    """cost per step of each robot in collision"""
     n_steps: int = 256
     """PPO rollout length per sub-environment"""
     batch_size: int = 1024
@@ -206,6 +228,15 @@ class TrainSettings:
             raise ValueError("value_warmup: dagger trains no value network; --value-warmup is for ppo / maskable-ppo")
         if self.algo == "dagger" and self.shield:
             raise ValueError("shield: dagger trains on the action masks; --shield is for ppo / maskable-ppo")
+        TaskSettings(**self.task_overrides())  # names the field and value of a bad one
+
+    def task_overrides(self) -> dict[str, Any]:
+        """The env's observation, reward and episode-end arguments these settings give (:class:`TaskSettings`).
+
+        Every field is passed, defaults included: the defaults are the env's own, so a run that
+        leaves them unset trains on the env's default task.
+        """
+        return {name: getattr(self, name) for name in TASK_FIELDS}
 
     @property
     def hidden(self) -> list[int]:
@@ -248,7 +279,7 @@ def make_env(args: TrainSettings, scenario: Scenario) -> tuple[ParkingVecEnv, Ve
     from train.adapter import ParkingVecEnv, RandomScenarios
     from train.safety import ShieldedVecEnv
 
-    overrides: dict[str, Any] = disturbance_overrides(args)
+    overrides: dict[str, Any] = {**disturbance_overrides(args), **args.task_overrides()}
     if args.train_max_steps is not None:
         overrides["max_steps"] = args.train_max_steps
     if args.algo in ("maskable-ppo", "dagger") or args.shield:
