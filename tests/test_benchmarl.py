@@ -113,3 +113,35 @@ def test_action_masks_reach_the_policy(algorithm, tmp_path):
     experiment = _experiment(algorithm, tmp_path, action_mask=True)
     experiment.run()
     assert experiment.total_frames == 96
+
+
+def test_masked_mappo_collects_and_learns_on_the_masks(tmp_path):
+    """BenchMARL's MAPPO with masks: the collection policy and the PPO loss's distribution honour them."""
+    torch.set_num_threads(1)
+    experiment = _experiment(MappoConfig, tmp_path, ParkingTask.THREE_MOTIONS, action_mask=True)
+    td = experiment.test_env.reset()
+    n_envs, n = td["robot", "observation"].shape[:2]
+    # Robot i of copy b may not take motion (b + i) % 3: two of the three motions allowed.
+    banned = (torch.arange(n_envs)[:, None] + torch.arange(n)[None]) % 3
+    mask = torch.ones(n_envs, n, 3, dtype=torch.bool)
+    mask.scatter_(-1, banned[..., None], False)
+    td["robot", "action_mask"] = mask
+    for _ in range(30):
+        out = experiment.policy(td.clone())
+        assert not (out["robot", "action"] == banned).any()
+    logits = out["robot", "logits"]
+    dist = experiment.losses["robot"].actor_network.get_dist(out)
+    for motion in range(3):
+        action = torch.full((n_envs, n), motion)
+        by_hand = logits[..., motion] - torch.where(mask, logits, -torch.inf).logsumexp(dim=-1)
+        got = dist.log_prob(action)
+        allowed = banned != motion
+        torch.testing.assert_close(got[allowed], by_hand[allowed])
+        assert (got[~allowed] < -1e6).all()  # no mass on a banned motion
+    # A collected batch keeps each step's mask, every motion taken is allowed, and the loss scores it as collected.
+    batch = next(iter(experiment.collector))
+    taken = batch["robot", "action_mask"].gather(-1, batch["robot", "action"][..., None])
+    assert taken.all()
+    with torch.no_grad():
+        scored = experiment.losses["robot"].actor_network.get_dist(batch).log_prob(batch["robot", "action"])
+    torch.testing.assert_close(scored, batch["robot", "log_prob"])

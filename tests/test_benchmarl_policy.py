@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -33,7 +34,7 @@ def run_dir(tmp_path_factory):
 
 def test_the_run_writes_policy_settings_and_curve(run_dir):
     record = json.loads((run_dir / "settings.json").read_text())
-    assert record["frames_done"] == 96 and record["robot_steps_done"] == 3 * 96
+    assert record["frames_done"] == 96 and record["robot_steps_done"] == record["timesteps_done"] == 3 * 96
     assert [row["frames"] for row in record["curve"]] == [48.0, 96.0]
     # 4 copies of 6-step episodes over 12 steps each: every copy ends twice unless it collided first.
     assert sum(row["episodes"] for row in record["curve"]) >= 8
@@ -137,3 +138,64 @@ def test_refusals(run_dir, tmp_path):
         RunSettings(out="x", n_envs=4, frames_per_batch=50)
     with pytest.raises(ValueError, match="scenario"):
         RunSettings(out="x", scenario="random:N=3")
+
+
+@pytest.fixture(scope="module")
+def masked_run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("mappo_masked")
+    assert main(["--action-mask", "--out", str(out), *_flags(TINY)]) == 0
+    return out
+
+
+def test_a_masked_run_records_its_masks(masked_run_dir, run_dir):
+    assert torch.load(masked_run_dir / "policy.pt", weights_only=True)["action_mask"] is True
+    assert json.loads((masked_run_dir / "settings.json").read_text())["settings"]["action_mask"] is True
+    assert torch.load(run_dir / "policy.pt", weights_only=True)["action_mask"] is False
+    assert BenchMARLController("thesis", model=str(run_dir)).action_masks(np.zeros((3, 3))) is None
+
+
+def test_a_masked_policy_takes_the_one_allowed_motion(masked_run_dir):
+    """Allowing only each robot's lowest-logit motion: the controller must take it, deterministic or sampled."""
+    poses = BenchMARLController("thesis", model=str(masked_run_dir)).scenario.starts
+    for deterministic in (True, False):
+        controller = BenchMARLController("thesis", model=str(masked_run_dir), deterministic=deterministic)
+        worst = controller.logits(poses).argmin(dim=-1).numpy()
+        only = np.zeros((3, 2), dtype=np.int8)
+        only[np.arange(3), worst] = 1
+        controller.masker = lambda batch, only=only: only[None]  # (1, N, M), as ActionMasker returns
+        for _ in range(50):
+            assert controller.plan(poses).motions[:, 0].tolist() == worst.tolist()
+        np.testing.assert_array_equal(controller.probabilities(poses), only.astype(np.float64))
+
+
+def test_a_masked_policy_uses_the_envs_masks(masked_run_dir):
+    """Its masks are ActionMasker's on the evaluated scenario; where all are allowed it is the network's argmax."""
+    from swarm_env.masks import ActionMasker
+
+    controller = BenchMARLController("thesis", model=str(masked_run_dir))
+    poses = controller.scenario.starts.copy()
+    expected = ActionMasker(controller.scenario)(poses[None])[0].astype(bool)
+    np.testing.assert_array_equal(controller.action_masks(poses), expected)
+    logits = controller.logits(poses).numpy()
+    by_hand = np.where(expected, logits, -np.inf).argmax(axis=-1)
+    assert controller.plan(poses).motions[:, 0].tolist() == by_hand.tolist()
+
+
+def test_an_old_policy_file_acts_as_committed():
+    """results/mappo/policy.pt (no action_mask entry): unmasked argmax, the committed thesis episode's end."""
+    from swarm_env.evaluation.sweep import read_lines
+    from swarm_env.parking_v0 import parallel_env
+
+    saved = torch.load("results/mappo/policy.pt", weights_only=True)
+    assert "action_mask" not in saved
+    controller = BenchMARLController("thesis", model="results/mappo/policy.pt")
+    assert controller.masker is None
+    line = next(line for line in read_lines(Path("results/mappo/episodes.jsonl.gz")) if line["seed"] == 0)
+    env = parallel_env(scenario="thesis", collision="continue")
+    env.reset(seed=0)
+    for _ in range(line["steps"]):
+        motions = controller.plan(env.poses).motions[:, 0]
+        assert motions.tolist() == controller.logits(env.poses).argmax(dim=-1).tolist()
+        env.step(controller.act(env.poses))
+    distances = np.linalg.norm(env.poses[:, :2] - env.scenario.goals, axis=1)
+    np.testing.assert_allclose(line["final_distance"], distances, atol=1e-3)

@@ -9,11 +9,17 @@ it is one plain MLP applied to each robot's observation, so this loader rebuilds
 BenchMARL at evaluation time). As :mod:`train.policy` does, each robot's observation comes
 from the env's own code (:class:`swarm_env.task.Task`).
 
+A policy trained with the env's action masks (``swarm-benchmarl --action-mask``: BenchMARL's
+actor is then a ``MaskedCategorical`` in collection and in the PPO loss) keeps them here: each
+step it takes the highest-logit motion among those :class:`swarm_env.masks.ActionMasker`
+allows on the evaluated scenario (its disturbance bound), as ``maskable-ppo:PATH`` does, and
+samples among them only. A file without the ``action_mask`` entry acts unmasked.
+
 ``policy.pt`` (``torch.load(..., weights_only=True)``)::
 
     {"schema": "swarm_env-benchmarl/1", "algorithm": "mappo", "scenario": "thesis",
      "obs_dim": 29, "n_motions": 2, "task": {"n_neighbors": 3, "n_obstacles_observed": 3},
-     "goal_features": True, "num_cells": [64, 64], "activation": "Tanh",
+     "goal_features": True, "action_mask": False, "num_cells": [64, 64], "activation": "Tanh",
      "state_dict": {"0.weight": ..., "0.bias": ..., "2.weight": ...}, "versions": {...}}
 """
 
@@ -27,6 +33,7 @@ import numpy as np
 import torch
 
 from swarm_env.evaluation.controller import Controller, Plan, build_settings
+from swarm_env.masks import ActionMasker
 from swarm_env.scenario import Scenario
 from swarm_env.task import Task, TaskSettings
 from swarm_env.validation import check_bool
@@ -142,6 +149,8 @@ class BenchMARLController(Controller):
         self.network = actor_network(list(saved["num_cells"]), str(saved["activation"]), n_inputs, n_motions)
         self.network.load_state_dict(saved["state_dict"])
         self.network.eval()
+        # Trained on masked categoricals: its logits of disallowed motions were never trained down.
+        self.masker = ActionMasker(self.scenario) if bool(saved.get("action_mask", False)) else None
         self._generator = torch.Generator().manual_seed(0)
 
     def seed(self, seed: int) -> None:
@@ -167,19 +176,36 @@ class BenchMARLController(Controller):
         finally:
             torch.set_num_threads(before)
 
-    def plan(self, poses: np.ndarray) -> Plan:
-        """One motion per robot from the shared actor; cost = sum of squared goal distances, eq. (9)."""
+    def action_masks(self, poses: np.ndarray) -> np.ndarray | None:
+        """``(N, M)`` bool: the motions each robot may take at ``poses``; None for a policy trained without masks."""
+        if self.masker is None:
+            return None
+        return self.masker(np.asarray(poses, dtype=np.float64)[None])[0].astype(bool)
+
+    def masked_logits(self, poses: np.ndarray) -> torch.Tensor:
+        """``(N, M)``: :meth:`logits` with the disallowed motions at ``-inf`` (unchanged without masks)."""
         logits = self.logits(poses)
+        masks = self.action_masks(poses)
+        if masks is None:
+            return logits
+        return logits.masked_fill(~torch.from_numpy(masks), -torch.inf)
+
+    def plan(self, poses: np.ndarray) -> Plan:
+        """One (allowed) motion per robot from the shared actor; cost = sum of squared goal distances, eq. (9)."""
+        logits = self.masked_logits(poses)
         if self.settings.deterministic:
             motions = logits.argmax(dim=-1)
         else:
             # Inverse CDF on one uniform per robot: torch.multinomial with a generator costs ~10 ms a call here.
             cdf = torch.softmax(logits, dim=-1).cumsum(dim=-1)
             uniform = torch.rand(len(cdf), 1, generator=self._generator)
+            if self.masker is not None:
+                # On the total mass, so that rounding cannot step past the last allowed motion into a masked one.
+                uniform = uniform * cdf[:, -1:]
             motions = (cdf < uniform).sum(dim=-1).clamp_max(cdf.shape[-1] - 1)
         cost = float(np.sum((np.asarray(poses)[:, :2] - self.scenario.goals) ** 2))
         return Plan(motions.numpy().astype(np.int64).reshape(-1, 1), cost, "feasible")
 
     def probabilities(self, poses: np.ndarray) -> np.ndarray:
-        """``(N, M)``: the actor's probability of each motion for each robot (a safety shield's tie-break)."""
-        return torch.softmax(self.logits(poses), dim=-1).numpy().astype(np.float64)
+        """``(N, M)``: the actor's probability of each (allowed) motion for each robot (a safety shield's tie-break)."""
+        return torch.softmax(self.masked_logits(poses), dim=-1).numpy().astype(np.float64)

@@ -6,6 +6,7 @@ the experiment, the export. Needs the ``benchmarl`` extra (torch's CPU wheel fir
 
     swarm-benchmarl --evaluate          # the committed results/mappo: the MAPPO reference run, then its evaluation
     swarm-benchmarl --evaluate-only     # the evaluation of the committed policy alone (resumable)
+    swarm-benchmarl --action-mask --seed 1 --out results/mappo_masked/seed1 --evaluate   # masked, one seed
     python -m train.benchmarl_run --frames 96 --n-envs 4 --frames-per-batch 48 --out /tmp/mappo
     swarm-eval --controller benchmarl:results/mappo/policy.pt --scenario thesis
 
@@ -41,7 +42,7 @@ from torchrl.modules import MultiAgentMLP
 from swarm_env.benchmarl import ParkingTask, ParkingTaskClass
 from swarm_env.evaluation.flags import add_dataclass_arguments, dataclass_from_args
 from swarm_env.torchrl import GROUP
-from swarm_env.validation import check_choice, check_int, check_number
+from swarm_env.validation import check_bool, check_choice, check_int, check_number
 from train.benchmarl_policy import N_GOAL_FEATURES, SCHEMA, goal_features
 from train.comparison import evaluate_mappo
 
@@ -91,11 +92,14 @@ class RunSettings:
     """training episodes: terminate at the first collision, or continue"""
     max_steps: int | None = None
     """episode length in training; unset: the scenario's max_steps"""
+    action_mask: bool = False
+    """train with the env's action masks (swarm_env.masks) in the policy's categorical; the policy keeps them"""
 
     def __post_init__(self) -> None:
         check_choice("algo", self.algo, ALGORITHMS)
         check_choice("scenario", self.scenario, [m.name.lower() for m in ParkingTask])
         check_choice("collision", self.collision, ("terminate", "continue"))
+        check_bool("action_mask", self.action_mask)
         if not self.out:
             raise ValueError("out: an output directory is required, got ''")
         for name in ("frames", "n_envs", "frames_per_batch", "minibatch_size", "epochs"):
@@ -197,6 +201,10 @@ def build_experiment(args: RunSettings, callbacks: list[Callback]) -> Experiment
     env = {"scenario": args.scenario, "collision": args.collision}
     if args.max_steps is not None:
         env["max_steps"] = args.max_steps
+    if args.action_mask:
+        # The task hands the masks to BenchMARL, whose MAPPO / IPPO actor is then a MaskedCategorical
+        # for both collection and the PPO loss.
+        env["action_mask"] = True
     name = args.scenario.upper()
     task = GoalFeatureTask(name, env) if args.goal_features else ParkingTaskClass(name, env)
     return Experiment(
@@ -237,6 +245,7 @@ def export_policy(experiment: Experiment, args: RunSettings) -> dict[str, Any]:
             "n_obstacles_observed": env.base_env.sim.task.settings.n_obstacles_observed,
         },
         "goal_features": args.goal_features,
+        "action_mask": args.action_mask,
         "num_cells": args.hidden,
         "activation": "Tanh",
         "state_dict": weights,
@@ -299,6 +308,8 @@ def run(args: RunSettings) -> dict[str, Any]:
         "versions": versions(),
         "frames_done": experiment.total_frames,
         "robot_steps_done": experiment.total_frames * experiment.test_env.base_env.n_robots,
+        # The robot-steps under the name of swarm-train's settings.json, where train.multirun reads a run's cost.
+        "timesteps_done": experiment.total_frames * experiment.test_env.base_env.n_robots,
         "wall_time_s": round(wall, 1),
         "frames_per_s": round(experiment.total_frames / wall, 1),
         "curve": curve.rows,
