@@ -44,6 +44,7 @@ class Condition:
     """Where the rows are compared: a team size, a scenario group, its seeds, disturbance, step cap."""
 
     text: str
+    short: str
     n_robots: int
     scenario: str
     seeds: tuple[int, ...]
@@ -53,11 +54,16 @@ class Condition:
 
 def _team(n: int) -> Condition:
     name = f"random:N={n},obstacles={n // 6},seed={TEAM_SEED_BASE}..{TEAM_SEED_BASE + TEAM_LAYOUTS - 1}"
-    return Condition(f"{TEAM_LAYOUTS} layouts of {n} robots, {n // 6} obstacles", n, name, (0,), {}, TEAM_MAX_STEPS)
+    text = f"{TEAM_LAYOUTS} layouts of {n} robots, {n // 6} obstacles"
+    return Condition(text, f"N = {n}, {TEAM_LAYOUTS} layouts", n, name, (0,), {}, TEAM_MAX_STEPS)
 
 
+_SHORT = {"thesis": "N = 3, thesis", "thesis_mult": "N = 3, thesis, mult. 0.4", "heldout": "N = 3, 100 held-out"}
 CONDITIONS = {
-    **{key: Condition(c.text, 3, c.scenario, c.seeds, dict(c.overrides)) for key, c in comparison.CONDITIONS.items()},
+    **{
+        key: Condition(c.text, _SHORT[key], 3, c.scenario, c.seeds, dict(c.overrides))
+        for key, c in comparison.CONDITIONS.items()
+    },
     "team12": _team(12),
     "team24": _team(24),
 }
@@ -111,11 +117,17 @@ class Row:
         return grid((self.controller,), groups, c.seeds, lambda _: {}, c.overrides, c.max_steps, self.wrapper)
 
     def source(self, condition: str, out: Path) -> Source | None:
-        """Where the cell's lines lie: the stored file, this command's file, or ``None`` (cut)."""
+        """Where the cell's lines lie: the stored file, this command's file, or ``None`` (cut).
+
+        Raises:
+            ValueError: a cell to run on a row without a ``tag``.
+        """
         if condition in self.stored:
             return self.stored[condition]
         if condition in self.cut:
             return None
+        if not self.tag:
+            raise ValueError(f"tag: row {self.label!r} runs {condition} but names no file for it (empty tag)")
         return Source(str(out / f"{condition}.{self.tag}.jsonl.gz"))
 
 
@@ -123,7 +135,12 @@ N3 = tuple(comparison.CONDITIONS)
 TEAMS = ("team12", "team24")
 _RL = "results/rl/comparison"
 #: The per-step cost, measured on one capped episode, of the MPCs not run on the teams (the reason in the report).
-MEASURED: dict[tuple[str, str], str] = {}
+MEASURED = {
+    ("tube", "team12"): "64.5 ms (p95 114) per team step over the first 100 steps of the first layout, "
+    "about 1-2 min an episode of 800-1,500 steps",
+    ("tube", "team24"): "219 ms (p95 290) per team step over the first 100 steps of the first layout, "
+    "about 3-6 min an episode of 800-1,500 steps",
+}
 
 
 def _stored(files: dict[str, str], by_name: bool) -> dict[str, Source]:
@@ -154,8 +171,8 @@ def rows(measured: dict[tuple[str, str], str] | None = None) -> list[Row]:
     }
     out = [
         Row("nominal", "nominal", "mpc", stored=_rl(""), tag="mpc"),
-        Row("robust", "robust", "mpc", stored=_rl(""), cut=mpc_cut["robust"]),
-        Row("stochastic", "stochastic", "mpc", stored=_rl(""), cut=mpc_cut["stochastic"]),
+        Row("robust", "robust", "mpc", stored=_rl(""), tag="mpc", cut=mpc_cut["robust"]),
+        Row("stochastic", "stochastic", "mpc", stored=_rl(""), tag="mpc", cut=mpc_cut["stochastic"]),
         Row("tube", "tube", "mpc", tag="tube", cut={**mpc_cut["tube"], "thesis_mult": comparison.NOT_APPLICABLE[
             "thesis_mult", "tube"]}),
         Row("distributed", "distributed", "mpc", stored=_teams("distributed"), tag="mpc"),
