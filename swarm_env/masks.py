@@ -145,8 +145,9 @@ class ActionMasker:
             margins = polytope_margin(nxt[..., None, :], self.centers, self.obstacle_rho, self.normals)  # (B,N,M,K)
             ok &= (margins >= self.reach[:, None]).all(axis=-1)
             near_obstacle = margins.min() < self.swept_reach + self.chord
+        pairs = None
         if nxt.shape[1] > 1:
-            b, i, j = self._near_pairs(poses[..., :2])
+            pairs = b, i, j = self._near_pairs(poses[..., :2])
             if len(b):
                 rel = nxt[b, i][:, :, None, :] - nxt[b, j][:, None, :, :]  # (Q, M, M', 2)
                 margins = (rel @ self.normals.T).max(axis=-1) - self.pair_rho  # (Q, M, M')
@@ -154,7 +155,12 @@ class ActionMasker:
                 np.logical_and.at(ok, (b, i), (margins >= needed).all(axis=-1))
                 near_pair = margins.min() < 2.0 * (self.swept_reach + self.chord)
         if near_obstacle or near_pair:
-            ok &= self._swept_safe(poses[..., :2], nxt, near_obstacle, near_pair)
+            # The look along the step is ANDed in: the motions already refused need none, nor spinning where
+            # it is allowed regardless.
+            look = ok.copy()
+            if self.spin_always:
+                look[..., SAFE_MOTION] = False
+            ok &= self._swept_safe(poses[..., :2], nxt, look, near_obstacle, pairs if near_pair else None)
         if self.spin_always:
             ok[..., SAFE_MOTION] = True
         return ok
@@ -174,15 +180,29 @@ class ActionMasker:
         binding = max(2.0 * float(self.reach.max()), 2.0 * (self.swept_reach + self.chord)) + self.pair_rho
         return np.nonzero((floor <= binding + 1e-9) & self.others[None, :, :, 0, 0])
 
-    def _swept_safe(self, start: np.ndarray, nxt: np.ndarray, obstacles: bool, pairs: bool) -> np.ndarray:
+    def _swept_safe(
+        self,
+        start: np.ndarray,
+        nxt: np.ndarray,
+        look: np.ndarray,
+        obstacles: bool,
+        pairs: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+    ) -> np.ndarray:
         """``(B, N, M)`` bool: the motions whose first step keeps every clearance ``>= 0`` throughout (swept).
 
         The error of a step held constant grows as ``tau D_M(m)``, so a robot's true path lies
         within its arc's deviation plus ``tau D_M(m)`` of its nominal chord, and a pair's relative
         path within the sum of both of the relative chord (each neighbour motion ``m'`` alike):
         :func:`~swarm_env.swept.chord_lower_bound`. Pairs already in collision at the start, and
-        pairs farther apart than one step can close (:attr:`swept_reach`), are not checked;
-        ``obstacles`` and ``pairs`` say whether to look at each kind at all.
+        pairs farther apart than one step can close (:attr:`swept_reach`), are not checked.
+
+        Args:
+            start: ``(B, N, 2)`` positions; ``nxt``: ``(B, N, M, 2)`` after one step of each motion.
+            look: ``(B, N, M)`` the motions to check; the others come out true (the caller ANDs
+                the result into masks that are false there, or overrides them).
+            obstacles: whether to look at the obstacles at all.
+            pairs: the ordered pairs ``(b, i, j)`` to look among (:meth:`_near_pairs`, a superset
+                of those one step can bring into contact), or ``None``.
         """
         ok = np.ones(nxt.shape[:-1], dtype=bool)
         delta = nxt - start[:, :, None, :]  # (B, N, M, 2) nominal chords
@@ -192,22 +212,26 @@ class ActionMasker:
             clear = np.hypot(offset[..., 0], offset[..., 1]) - self.obstacle_rho  # (B, N, K)
             b, i, k = np.nonzero((clear >= 0.0) & (clear < self.swept_reach))
             if len(b):
-                low = chord_lower_bound(offset[b, i, k][:, None], delta[b, i], bound, slope, height)  # (Q, M)
-                np.logical_and.at(ok, (b, i), low >= self.obstacle_rho[k][:, None])
-        if pairs:
-            rel = start[:, :, None, :] - start[:, None, :, :]  # (B, N, N, 2)
-            clear = np.hypot(rel[..., 0], rel[..., 1]) - self.pair_rho
-            b, i, j = np.nonzero((clear >= 0.0) & (clear < 2.0 * self.swept_reach) & self.others[:, :, 0, 0])
-            if len(b):
-                chords = delta[b, i][:, :, None] - delta[b, j][:, None, :]  # (Q, M, M')
-                low = chord_lower_bound(
-                    rel[b, i, j][:, None, None],
-                    chords,
+                rho = self.obstacle_rho[k][:, None]
+                kept = _clear_paths(offset[b, i, k][:, None], delta[b, i], bound, slope, height, rho, look[b, i])
+                np.logical_and.at(ok, (b, i), kept)  # (Q, M)
+        if pairs is not None:
+            b, i, j = pairs
+            rel = start[b, i] - start[b, j]  # (Q, 2)
+            clear = np.hypot(rel[:, 0], rel[:, 1]) - self.pair_rho
+            near = np.flatnonzero((clear >= 0.0) & (clear < 2.0 * self.swept_reach))
+            if len(near):
+                b, i, j = b[near], i[near], j[near]
+                kept = _clear_paths(
+                    rel[near][:, None, None],
+                    delta[b, i][:, :, None] - delta[b, j][:, None, :],  # (Q, M, M')
                     bound[:, None] + bound[None, :],
                     slope[:, None] + slope[None, :],
                     height[:, None] + height[None, :],
+                    self.pair_rho,
+                    look[b, i][:, :, None],
                 )
-                np.logical_and.at(ok, (b, i), (low >= self.pair_rho).all(axis=-1))
+                np.logical_and.at(ok, (b, i), kept.all(axis=-1))
         return ok
 
     def _next_positions(self, poses: np.ndarray) -> np.ndarray:
@@ -218,3 +242,39 @@ class ActionMasker:
         stepper.rows[...] = poses.transpose(2, 0, 1)[..., None]
         stepper.advance(self._factors, self._turns)
         return stepper.rows[:2].transpose(1, 2, 3, 0)
+
+
+#: A path whose chord keeps this much (m) beyond the reach, less growth and height, needs no three-piece bound.
+SETTLED_MARGIN = 1e-9
+
+
+def _clear_paths(
+    start: np.ndarray,
+    delta: np.ndarray,
+    growth: np.ndarray,
+    slope: np.ndarray,
+    height: np.ndarray,
+    reach: np.ndarray | float,
+    look: np.ndarray,
+) -> np.ndarray:
+    """``chord_lower_bound(start, delta, growth, slope, height) >= reach`` where ``look``, true elsewhere, broadcast.
+
+    The bound is a value of the function it minimises (:func:`swarm_env.swept.chord_lower_bound`),
+    ``|start + tau delta| - tau growth - min(slope tau, height, slope (1 - tau))`` at some
+    ``tau`` in ``[0, 1]``, so it is at least the chord's distance from the origin less
+    ``growth`` and ``height``. Where that clears ``reach`` by :data:`SETTLED_MARGIN` (float64's
+    rounding at these sizes is about 1e-15 m) the comparison is true, without the bound's
+    thirty-odd array operations: the same booleans as computing it everywhere.
+    """
+    x0, y0, dx, dy = start[..., 0], start[..., 1], delta[..., 0], delta[..., 1]
+    squared = dx * dx + dy * dy
+    tau = np.minimum(np.maximum(-(x0 * dx + y0 * dy) / np.where(squared > 0.0, squared, 1.0), 0.0), 1.0)  # nearest
+    clear = np.hypot(x0 + tau * dx, y0 + tau * dy) - growth - height >= reach + SETTLED_MARGIN  # broadcast shape
+    clear |= ~look
+    if clear.all():
+        return clear
+    rest = np.nonzero(~clear)
+    start, delta = (np.broadcast_to(x, (*clear.shape, 2))[rest] for x in (start, delta))
+    growth, slope, height, reach = (np.broadcast_to(x, clear.shape)[rest] for x in (growth, slope, height, reach))
+    clear[rest] = chord_lower_bound(start, delta, growth, slope, height) >= reach
+    return clear

@@ -131,3 +131,41 @@ def test_pruning_far_pairs_gives_the_masks_of_every_pair(n, disturbance, monkeyp
     np.testing.assert_array_equal(pruned, masker.safe(poses))
     assert skipped > 0  # the spread teams have pairs far apart: the pruning did skip some
     assert (~pruned).any()  # the crowded teams have masked motions: the pairs that bind were kept
+
+
+@pytest.mark.parametrize(("disturbance", "dt"), [("none", 1.0), ("multiplicative", 0.5), ("additive", 0.1)])
+def test_settled_paths_and_refused_motions_skip_the_swept_bound_with_the_same_masks(disturbance, dt, monkeypatch):
+    """Paths whose chord clears the reach skip the three-piece bound, refused motions skip the look: same masks."""
+    import swarm_env.masks as masks
+    from swarm_env.swept import chord_lower_bound
+
+    over = {} if disturbance == "none" else {"disturbance": disturbance, "distribution": "bounded", "magnitude": 0.05}
+    scenario = load_scenario("random:N=12,obstacles=4,seed=4242").with_overrides(dt=dt, **over)
+    masker = ActionMasker(scenario)
+    reach, rng = masker.swept_reach, np.random.default_rng(5)
+    # robots within one step's reach of an obstacle's disc, and a crowd as close: both looks along the step run
+    k, angle = rng.integers(0, 4, (16, 12)), rng.uniform(0.0, 2.0 * np.pi, (16, 12))
+    gap = scenario.obstacle_radii[k] + scenario.robot.radius + rng.uniform(0.0, reach, (16, 12))
+    touching = scenario.obstacle_centers[k] + gap[..., None] * np.stack([np.cos(angle), np.sin(angle)], -1)
+    grid = np.stack(np.meshgrid(np.arange(4), np.arange(3)), -1).reshape(12, 2)
+    crowd = (2.0 * scenario.robot.radius + 0.5 * reach) * grid + rng.uniform(0.0, 0.5 * reach, (16, 12, 2))
+    poses = np.concatenate([np.concatenate([touching, crowd]), rng.uniform(-np.pi, np.pi, (32, 12, 1))], -1)
+    bounded = []
+
+    def counted(*args):
+        low = chord_lower_bound(*args)
+        bounded.append(low.size)
+        return low
+
+    def everywhere(start, delta, growth, slope, height, reach, look):  # the bound on every path, looked at or not
+        low = masks.chord_lower_bound(start, delta, growth, slope, height)
+        return np.broadcast_to(low >= reach, np.broadcast_shapes(low.shape, np.shape(look))).copy()
+
+    monkeypatch.setattr(masks, "chord_lower_bound", counted)
+    fast = masker(poses)
+    settled = sum(bounded)
+    monkeypatch.setattr(masks, "_clear_paths", everywhere)
+    bounded.clear()
+    np.testing.assert_array_equal(fast, masker(poses))
+    assert 0 < settled < sum(bounded)  # some paths needed the bound, and fewer than all it was computed on
+    assert (fast == 0).any() and (fast == 1).any()
