@@ -91,3 +91,119 @@ def test_a_sampling_step_from_overflowing_logits_names_the_policy_not_torchs_sam
         controller.model.policy.action_net.weight.fill_(3e38)
     with pytest.raises(ValueError, match=r"action logits of robots \[0, 1, 2\] are not finite \(nan\)"):
         controller.plan(controller.scenario.starts)
+
+
+def _predict(controller, obs, masks):
+    """``MaskablePPO.predict(deterministic=True)``: the library's motions."""
+    motions, _ = controller.model.predict(obs, action_masks=masks, deterministic=True)
+    return np.asarray(motions)
+
+
+def test_the_numpy_actor_decides_most_team_steps_and_only_with_the_librarys_motions(states):
+    """On the team states, their observations scaled at random and random masks: numpy's motions or none."""
+    from train.policy import MaskablePPOController
+
+    scenario, team_states = states
+    controller = MaskablePPOController(scenario, model=MODEL)
+    actor, rng = controller.numpy_actor, np.random.default_rng(1)
+    assert actor is not None
+    decided = 0
+    for k in range(120):
+        poses = team_states[k % len(team_states)]
+        obs, masks = controller.observations(poses), controller.action_masks(poses)
+        if k >= len(team_states):  # beyond the rollout: other scales of every entry, masks dropping either motion
+            obs = (obs * rng.uniform(0.3, 3.0, obs.shape)).astype(np.float32)
+            masks = rng.random(masks.shape) < 0.7
+            masks[~masks.any(axis=1), rng.integers(0, 2)] = True
+        expected = _predict(controller, obs, masks)
+        fast = actor.mode(obs, masks)
+        if fast is not None:
+            np.testing.assert_array_equal(fast, expected)
+            decided += 1
+        np.testing.assert_array_equal(controller._mode(obs, masks)[0], expected)
+    assert decided >= 110  # the proven margin decides nearly every step (the rest: torch, same motions)
+
+
+def _near_tie(controller, obs):
+    """A row of ``obs`` moved along a line to where its two logits differ by under 1e-6 (bisection)."""
+    import torch
+
+    def gap(row):
+        with torch.no_grad():
+            logits = controller._actor_logits(torch.as_tensor(row[None])).numpy()[0].astype(np.float64)
+        return logits[1] - logits[0]
+
+    rows = obs.astype(np.float64)
+    lo, hi = next((a, b) for a in rows for b in rows if gap(a.astype(np.float32)) * gap(b.astype(np.float32)) < 0)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if gap(mid.astype(np.float32)) * gap(lo.astype(np.float32)) > 0:
+            lo = mid
+        else:
+            hi = mid
+    row = min((lo.astype(np.float32), hi.astype(np.float32)), key=lambda r: abs(gap(r)))
+    assert abs(gap(row)) < 1e-6
+    return row
+
+
+def test_near_ties_go_to_torch_and_come_out_as_the_librarys(states):
+    """A robot whose two logits tie to 1e-6: numpy does not decide the batch, the step still gives the library's."""
+    from train.actor_mode import masked_argmax
+    from train.policy import MaskablePPOController
+
+    scenario, team_states = states
+    controller = MaskablePPOController(scenario, model=MODEL)
+    obs = controller.observations(team_states[3])
+    tied = obs.copy()
+    tied[7] = _near_tie(controller, obs)
+    masks = np.ones((len(tied), 2), dtype=bool)
+    assert controller.numpy_actor.mode(tied, masks) is None
+    np.testing.assert_array_equal(controller._mode(tied, masks)[0], _predict(controller, tied, masks))
+    masks[7, 0] = False  # one motion left to the tied robot: nothing to compare, numpy decides
+    assert controller.numpy_actor.mode(tied, masks) is not None
+    np.testing.assert_array_equal(controller._mode(tied, masks)[0], _predict(controller, tied, masks))
+    assert masked_argmax(np.array([[0.25, 0.25]], dtype=np.float32), None) is None  # an exact tie: the chain decides
+
+
+def test_the_numpy_argmax_of_torch_logits_is_the_masked_categoricals_mode():
+    """Random float32 logits (wide, tiny and tied gaps) and masks against sb3-contrib's own distribution."""
+    import torch
+    from sb3_contrib.common.maskable.distributions import MaskableCategoricalDistribution
+
+    from train.actor_mode import library_mode, masked_argmax
+
+    rng = np.random.default_rng(2)
+    decided = 0
+    for k in range(300):
+        logits = (rng.normal(0.0, 10.0 ** rng.uniform(-3, 2), (24, 3))).astype(np.float32)
+        if k % 3 == 0:  # ties, and gaps of one float32 spacing
+            logits[:, 1] = np.nextafter(logits[:, 0], np.float32(np.inf)) if k % 2 else logits[:, 0]
+        masks = rng.random((24, 3)) < 0.7
+        masks[~masks.any(axis=1), 2] = True
+        distribution = MaskableCategoricalDistribution(3).proba_distribution(torch.as_tensor(logits))
+        distribution.apply_masking(masks)
+        expected = distribution.mode().numpy()
+        fast = masked_argmax(logits, masks)
+        if fast is not None:
+            np.testing.assert_array_equal(fast, expected)
+            decided += 1
+        np.testing.assert_array_equal(library_mode(torch.as_tensor(logits), masks), expected)
+    assert 100 <= decided < 300  # decided where the gaps are wide; the ties left to the chain
+
+
+def test_weights_changed_in_place_are_followed(states):
+    """The numpy copy is rebuilt when a weight tensor changes (an optimiser step, load_state_dict)."""
+    import torch
+
+    from train.policy import MaskablePPOController
+
+    scenario, team_states = states
+    controller = MaskablePPOController(scenario, model=MODEL)
+    poses = team_states[0]
+    obs, masks = controller.observations(poses), np.ones((24, 2), dtype=bool)
+    before = controller.plan(poses).motions[:, 0]
+    with torch.no_grad():
+        controller.model.policy.action_net.bias.add_(torch.tensor([0.0, 100.0]))  # every robot now drives
+    assert not controller.numpy_actor.current()
+    np.testing.assert_array_equal(controller._mode(obs, masks)[0], _predict(controller, obs, masks))
+    assert (controller._mode(obs, masks)[0] == 1).all() and (before == 0).any() and controller.numpy_actor.current()

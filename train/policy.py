@@ -29,7 +29,6 @@ import torch
 from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.policies import BaseModel
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from swarm_env.evaluation.controller import Controller, Plan, build_settings
@@ -37,6 +36,8 @@ from swarm_env.masks import ActionMasker
 from swarm_env.scenario import Scenario
 from swarm_env.task import Task, TaskSettings
 from swarm_env.validation import check_bool
+from train.actor_mode import ActorPath, library_mode, masked_argmax
+from train.numpy_actor import NumpyActor
 
 #: TaskSettings fields that shape the observation (the others only shape the reward).
 OBSERVATION_FIELDS = ("n_neighbors", "n_obstacles_observed")
@@ -153,6 +154,8 @@ class PPOController(Controller):
         )
         self.model = load_model(model, self.algorithm)
         self.model.policy.set_training_mode(False)  # as model.predict sets it
+        self.actor = ActorPath(self.model.policy)
+        self.numpy_actor = NumpyActor.of(self.model.policy)
         saved = getattr(self.model, "swarm_task", None) or {}
         self.task_settings = TaskSettings(**{k: saved[k] for k in OBSERVATION_FIELDS if k in saved})
         self.task = Task(self.scenario, self.task_settings, 1)
@@ -220,26 +223,28 @@ class PPOController(Controller):
         """The library's deterministic motions at ``obs`` and whether the logits are finite.
 
         ``predict(deterministic=True)`` takes the argmax of the (masked) categorical's
-        probabilities; building that distribution normalises the logits three times through
-        torch's ``Categorical`` (a third of a 24-robot team step). These are the same operations
-        in the same order (normalise, mask with -1e8, normalise, softmax, argmax), so the
-        motions are the library's bit for bit (``tests/test_policy_batch.py``), at half the cost.
+        probabilities. A numpy copy of the actor gives them where it proves them torch's
+        (:mod:`train.numpy_actor`); elsewhere torch's logits from the same kernels without the
+        module calls' overhead, and their masked argmax in numpy where provably the chain's, the
+        chain itself otherwise (:mod:`train.actor_mode`). The motions are the library's bit for
+        bit (``tests/test_policy_batch.py``).
         """
-        with one_torch_thread(), torch.no_grad():
-            logits = self._actor_logits(torch.as_tensor(obs).float())  # obs_to_tensor's preprocessing of a Box
-            logits = logits - logits.logsumexp(dim=-1, keepdim=True)
-            if masks is not None:
-                masked = torch.where(torch.as_tensor(masks, dtype=torch.bool), logits, torch.tensor(-1e8))
-                logits = masked - masked.logsumexp(dim=-1, keepdim=True)
-            if not bool(torch.isfinite(logits).all()):  # the distribution's logits, as the sampling path checks
-                return None, False
-            return torch.softmax(logits, dim=-1).argmax(dim=1).numpy(), True
+        plain = self.actor.plain()  # no hook or replaced method: the numpy copy computes what torch would
+        if plain and self.numpy_actor is not None and not self.numpy_actor.current():  # weights changed in place
+            self.numpy_actor = NumpyActor.of(self.model.policy)
+        motions = self.numpy_actor.mode(obs, masks) if plain and self.numpy_actor is not None else None
+        if motions is not None:
+            return motions, True
+        with one_torch_thread(), torch.inference_mode():
+            logits = self._actor_logits(torch.as_tensor(obs))
+            motions = masked_argmax(logits.numpy(), masks)
+            if motions is None:
+                motions = library_mode(logits, masks)
+            return motions, motions is not None
 
     def _actor_logits(self, tensor: torch.Tensor) -> torch.Tensor:
         """The policy's raw action logits at an observation batch: its feature extractor, actor net and action head."""
-        policy = self.model.policy
-        features = BaseModel.extract_features(policy, tensor, policy.pi_features_extractor)
-        return policy.action_net(policy.mlp_extractor.forward_actor(features))
+        return self.actor(tensor)
 
     def _logits_error(self, obs: np.ndarray) -> ValueError | None:
         """The error for non-finite action logits at ``obs`` (the policy's own layers), or ``None``."""
