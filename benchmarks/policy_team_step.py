@@ -5,8 +5,10 @@ drives the layout ``random:N=<N>,obstacles=<N/6>,seed=2000000000`` (the first la
 ``results/teams``) for ``--steps`` steps from its start. At each state, in this order:
 
 - the learned team step, ``plan(poses)``: every robot's observation, the action masks, one
-  forward pass of the network on the ``(N, obs_dim)`` batch, the motions; and, timed apart on
-  the same state, its observation and its masks alone (the rest is the network and the motions);
+  forward pass of the network on the ``(N, obs_dim)`` batch, the motions (numpy's copy of the
+  actor where it proves them torch's, :mod:`train.numpy_actor`); and, timed apart on the same
+  state right after it, its observation and its masks alone (the rest is the network and the
+  motions, the team step's cold caches included: the parts run on caches the step warmed);
 - ``distributed``'s team step, ``plan(poses)``, on the same poses (its warm start is its own
   plan of the state before, as in an episode);
 - the env step with the learned motions (``parallel_env(...).step``), not part of either.

@@ -207,3 +207,25 @@ def test_weights_changed_in_place_are_followed(states):
     assert not controller.numpy_actor.current()
     np.testing.assert_array_equal(controller._mode(obs, masks)[0], _predict(controller, obs, masks))
     assert (controller._mode(obs, masks)[0] == 1).all() and (before == 0).any() and controller.numpy_actor.current()
+
+
+def test_a_hook_registered_on_the_actor_is_run_as_the_library_runs_it(states):
+    """A forward hook changes what torch computes: the step goes through the library's calls and follows it."""
+    import torch
+
+    from train.policy import MaskablePPOController
+
+    scenario, team_states = states
+    controller = MaskablePPOController(scenario, model=MODEL)
+    poses = team_states[0]
+    obs, masks = controller.observations(poses), np.ones((24, 2), dtype=bool)
+    assert (controller._mode(obs, masks)[0] == 0).any()
+    drive = torch.tensor([0.0, 100.0])
+    handle = controller.model.policy.action_net.register_forward_hook(lambda module, args, out: out + drive)
+    try:
+        assert not controller.actor.plain()
+        np.testing.assert_array_equal(controller._mode(obs, masks)[0], _predict(controller, obs, masks))
+        assert (controller._mode(obs, masks)[0] == 1).all()
+    finally:
+        handle.remove()
+    assert controller.actor.plain()

@@ -72,15 +72,7 @@ class ActorPath:
         self.mlp, self.extractor, self.head = policy.mlp_extractor, policy.pi_features_extractor, policy.action_net
         self.net = self.mlp.policy_net
         self.layers = list(self.net) if isinstance(self.net, torch.nn.Sequential) else []
-        modules = [self.extractor, self.net, self.head, *self.layers]
-        # Each module's hook dicts (registering a hook adds to them) and instance dicts (where an
-        # assigned `forward`, or the extractor's `forward_actor`, would replace the class's).
-        self._hooks = [
-            getattr(m, kind)
-            for m in modules
-            for kind in ("_forward_hooks", "_forward_pre_hooks", "_backward_hooks", "_backward_pre_hooks")
-        ]
-        self._instances = [(m.__dict__, "forward") for m in modules] + [(self.mlp.__dict__, "forward_actor")]
+        self.modules = [self.extractor, self.net, self.head, *self.layers]
         space = policy.observation_space
         image = policy.normalize_images and is_image_space(space)  # preprocess_obs scales those by 1/255
         self.direct = isinstance(self.net, torch.nn.Sequential) and isinstance(space, spaces.Box) and not image
@@ -89,18 +81,22 @@ class ActorPath:
         """Whether the policy's actor is the library's plain computation: no hook, no replaced module or method.
 
         Then calling a module is calling its class's ``forward`` (``torch.nn.Module._call_impl``),
-        which the fast paths (this class's and :mod:`train.numpy_actor`'s) rely on.
+        which the fast paths (this class's and :mod:`train.numpy_actor`'s) rely on. A hook, an
+        instance's own ``forward`` (or the extractor's ``forward_actor``: a spy, a patch) or a
+        module swapped in sends the step through the library's calls.
         """
         policy = self.policy
         return (
             self.direct
             and not _global_hooks()
-            and not any(self._hooks)
-            and not any(name in instance for instance, name in self._instances)
+            and not any(m._forward_hooks or m._forward_pre_hooks or m._backward_hooks for m in self.modules)
+            and not any(m._backward_pre_hooks or "forward" in m.__dict__ for m in self.modules)
+            and "forward_actor" not in self.mlp.__dict__
             and policy._modules.get("mlp_extractor") is self.mlp
             and policy._modules.get("pi_features_extractor") is self.extractor
             and policy._modules.get("action_net") is self.head
             and self.mlp._modules.get("policy_net") is self.net
+            and tuple(self.net._modules.values()) == tuple(self.layers)  # modules compare by identity
         )
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
