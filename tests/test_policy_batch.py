@@ -229,3 +229,38 @@ def test_a_hook_registered_on_the_actor_is_run_as_the_library_runs_it(states):
     finally:
         handle.remove()
     assert controller.actor.plain()
+
+
+def test_only_the_architectures_the_bound_covers_get_a_numpy_copy():
+    """Tanh MLPs over a flat or GoalFeatures input do; a ReLU net or float64 weights stay with torch."""
+    import torch
+    from gymnasium import spaces
+    from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
+
+    from train.numpy_actor import NumpyActor
+    from train.policy import GoalFeatures
+
+    box, motions = spaces.Box(-np.inf, np.inf, (29,), np.float32), spaces.Discrete(2)
+
+    def policy(**kwargs):
+        return MaskableActorCriticPolicy(box, motions, lambda _: 1e-3, **{"net_arch": [16, 16], **kwargs})
+
+    assert NumpyActor.of(policy()) is not None
+    assert NumpyActor.of(policy(features_extractor_class=GoalFeatures)) is not None
+    assert NumpyActor.of(policy(activation_fn=torch.nn.ReLU)) is None
+    assert NumpyActor.of(policy(net_arch=[])) is None
+    assert NumpyActor.of(policy().double()) is None
+    goal = policy(features_extractor_class=GoalFeatures, net_arch=[32, 32, 32])  # untrained, three layers
+    with torch.no_grad():
+        goal.action_net.weight.mul_(300.0)  # sb3 initialises the head at gain 0.01: every robot near a tie
+    actor, rng, decided = NumpyActor.of(goal), np.random.default_rng(3), 0
+    for _ in range(30):
+        obs = rng.normal(0.0, 1.0, (24, 29)).astype(np.float32)
+        obs[:, 4] = np.hypot(obs[:, 2], obs[:, 3])  # the goal's distance, as the env gives it
+        masks = rng.random((24, 2)) < 0.8
+        masks[~masks.any(axis=1), 0] = True
+        fast = actor.mode(obs, masks)
+        if fast is not None:
+            np.testing.assert_array_equal(fast, goal.predict(obs, action_masks=masks, deterministic=True)[0])
+            decided += 1
+    assert decided >= 20

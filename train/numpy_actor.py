@@ -117,6 +117,9 @@ class NumpyActor:
         if not pairs or not all(shapes) or type(policy.action_net) is not torch.nn.Linear:
             return None
         linears = [p[0] for p in pairs] + [policy.action_net]
+        tensors = [t for m in linears for t in (m.weight, m.bias)]
+        if any(t is None or t.dtype != torch.float32 or t.device.type != "cpu" for t in tensors):
+            return None  # the bound is float32's; a model on an accelerator stays with torch
         weights = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy()) for m in linears]
         # Finite, and far from float32's range even summed over a layer (so no product overflows).
         if not all(float(np.abs(w).sum(axis=0).max() + np.abs(b).max()) <= LARGEST for w, b in weights):
