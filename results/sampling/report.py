@@ -6,7 +6,8 @@ deterministic lines of the same policy on the same layouts and, at N = 12 / 24, 
 (:func:`swarm_env.evaluation.stats.rates_differ`), the layouts only one of the pair parks with the
 exact two-sided McNemar p-value of that split (the pairs share their layouts), the median parked
 step with its bootstrap interval, and the robots parked at the end. A reference file that is absent
-leaves its rows out. Run from the repository root::
+leaves its rows out. On the held-out N = 3 layouts ``distributed`` parks 100 / 100, as every
+switching MPC does (``results/rl/comparison``). Run from the repository root::
 
     python results/sampling/report.py
 """
@@ -34,8 +35,11 @@ PEER = "distributed"
 REFERENCES = (
     "results/teams/curriculum_N12.jsonl.gz",
     "results/teams/curriculum_N24.jsonl.gz",
+    "results/teams/dagger_N12.jsonl.gz",
+    "results/teams/dagger_N24.jsonl.gz",
     "results/teams/distributed_N12.jsonl.gz",
     "results/teams/distributed_N24.jsonl.gz",
+    "results/obs_ablation/distributed_N3.jsonl.gz",
     "results/dagger_ft/seed0/comparison/heldout.jsonl.gz",
     "results/dagger_ft/seed1/comparison/heldout.jsonl.gz",
     "results/dagger_ft/seed2/comparison/heldout.jsonl.gz",
