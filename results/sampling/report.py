@@ -14,6 +14,7 @@ switching MPC does (``results/rl/comparison``). Run from the repository root::
 
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,7 @@ from swarm_env.evaluation.report import summarize  # noqa: E402
 from swarm_env.evaluation.stats import format_rate, rates_differ  # noqa: E402
 from swarm_env.evaluation.sweep import read_lines  # noqa: E402
 from swarm_env.scenario import load_scenario  # noqa: E402
+from train.multirun import BOOTSTRAP_REPS, iqm_interval  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 PEER = "distributed"
@@ -128,6 +130,38 @@ def row(name: str, group: str, mode: str, lines: dict[str, dict[str, Any]], vs_d
     )
 
 
+def order(cell: Cell) -> tuple[int, str, str]:
+    """Rows by team size, then layouts, then policy."""
+    size = re.search(r"N=(\d+)", cell[1])
+    return (int(size.group(1)) if size else 0, cell[1], label(cell[0]))
+
+
+def iqm_table(found: dict[Cell, dict[str, dict[str, Any]]]) -> str:
+    """Per run family and layouts with three or more seeds sampled and deterministic: the IQM of each."""
+    families: dict[tuple[str, str], list[str]] = {}
+    for name, group, sampled in found:
+        if sampled and (name, group, False) in found:
+            families.setdefault((label(name).rpartition("/")[0], group), []).append(name)
+    out = [
+        f"IQM of the per-run success rates across training seeds [stratified bootstrap 95 %, {BOOTSTRAP_REPS} "
+        "resamples]; with three runs the IQM is their mean.",
+        "",
+        "| runs | layouts | seeds | most probable | sampled |",
+        "|---|---|---|---|---|",
+    ]
+    for (family, group), names in sorted(families.items(), key=lambda kv: order((kv[1][0], kv[0][1]))):
+        if len(names) < 3:
+            continue
+        names = sorted(names)
+        cols = []
+        for sampled in (False, True):
+            scores = np.array([[np.mean([r["success"] for r in found[(n, group, sampled)].values()])] for n in names])
+            cols.append("{:.3f} [{:.3f}, {:.3f}]".format(*iqm_interval(scores)))
+        seeds = ", ".join(label(n).rpartition("/")[2] for n in names)
+        out.append(f"| {family} | {group.replace('random:', '')} | {seeds} | {cols[0]} | {cols[1]} |")
+    return "\n".join(out) + "\n" if len(out) > 4 else ""
+
+
 def table(found: dict[Cell, dict[str, dict[str, Any]]]) -> str:
     """Per sampled cell: its deterministic twin's row, then its own."""
     out = [
@@ -136,7 +170,7 @@ def table(found: dict[Cell, dict[str, dict[str, Any]]]) -> str:
         "robots parked |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for (name, group, sampled), lines in sorted(found.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+    for (name, group, sampled), lines in sorted(found.items(), key=lambda kv: order(kv[0])):
         if not sampled:
             continue
         det = found.get((name, group, False))
@@ -149,13 +183,14 @@ def table(found: dict[Cell, dict[str, dict[str, Any]]]) -> str:
 
 def main() -> int:
     """Write ``table.md`` here and print it."""
+    found = cells()
     text = (
         "# Sampled motions against the most probable ones\n\n"
         "Written by `python results/sampling/report.py` from the episode lines here and the deterministic "
         "lines they are compared with (`REFERENCES` in the script). One episode per layout, no disturbance. "
         "*Differs*: non-overlapping Wilson intervals or a two-proportion test below 0.05; in brackets the "
         "layouts the row parks and the other does not (+), the reverse (-), and the exact McNemar p of that "
-        "split. The median parked step is over the episodes that parked.\n\n" + table(cells())
+        "split. The median parked step is over the episodes that parked.\n\n" + table(found) + "\n" + iqm_table(found)
     )
     (HERE / "table.md").write_text(text)
     print(text)
