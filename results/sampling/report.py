@@ -49,7 +49,9 @@ REFERENCES = (
     "results/comparison/team24.dagger_ft.jsonl.gz",
 )
 
-Cell = tuple[str, str, bool]  # (controller, group of layouts, sampled)
+Cell = tuple[str, str, str]  # (controller, group of layouts, motions)
+#: The motions of the deterministic lines.
+DET = "most probable"
 
 
 def read(path: Path) -> list[dict[str, Any]]:
@@ -58,7 +60,11 @@ def read(path: Path) -> list[dict[str, Any]]:
 
 
 def cells() -> dict[Cell, dict[str, dict[str, Any]]]:
-    """Lines by (controller, group, sampled), each a map from layout to line.
+    """Lines by (controller, group, motions), each a map from layout to line.
+
+    Motions: :data:`DET`, ``sampled`` (episode seed 0: the draws that follow the model's load), or
+    ``sampled, episode seed S`` (the same controller's generator continued from episode ``S - 1``'s
+    draws on the layout, as a sweep over ``--seeds 0..S`` runs them in one worker).
 
     A group's name is the ``seed=A..B`` range the sweep was asked for; a line run alone (its group a
     single layout) joins the range that holds its layout.
@@ -71,8 +77,11 @@ def cells() -> dict[Cell, dict[str, dict[str, Any]]]:
         group = line["group"]
         if ".." not in group:
             group = next((g for g in sorted(ranges) if in_range(line["scenario"], g)), group)
-        sampled = line["settings"].get("deterministic", True) is False
-        out.setdefault((line["controller"], group, sampled), {})[line["scenario"]] = line
+        if line["settings"].get("deterministic", True) is not False:
+            motions = DET
+        else:
+            motions = "sampled" if line["seed"] == 0 else f"sampled, episode seed {line['seed']}"
+        out.setdefault((line["controller"], group, motions), {})[line["scenario"]] = line
     return out
 
 
@@ -130,17 +139,17 @@ def row(name: str, group: str, mode: str, lines: dict[str, dict[str, Any]], vs_d
     )
 
 
-def order(cell: Cell) -> tuple[int, str, str]:
-    """Rows by team size, then layouts, then policy."""
+def order(cell: Cell) -> tuple[int, str, str, str]:
+    """Rows by team size, then layouts, then policy, then motions."""
     size = re.search(r"N=(\d+)", cell[1])
-    return (int(size.group(1)) if size else 0, cell[1], label(cell[0]))
+    return (int(size.group(1)) if size else 0, cell[1], label(cell[0]), cell[2])
 
 
 def iqm_table(found: dict[Cell, dict[str, dict[str, Any]]]) -> str:
     """Per run family and layouts with three or more seeds sampled and deterministic: the IQM of each."""
     families: dict[tuple[str, str], list[str]] = {}
-    for name, group, sampled in found:
-        if sampled and (name, group, False) in found:
+    for name, group, motions in found:
+        if motions == "sampled" and (name, group, DET) in found:
             families.setdefault((label(name).rpartition("/")[0], group), []).append(name)
     out = [
         f"IQM of the per-run success rates across training seeds [stratified bootstrap 95 %, {BOOTSTRAP_REPS} "
@@ -149,13 +158,13 @@ def iqm_table(found: dict[Cell, dict[str, dict[str, Any]]]) -> str:
         "| runs | layouts | seeds | most probable | sampled |",
         "|---|---|---|---|---|",
     ]
-    for (family, group), names in sorted(families.items(), key=lambda kv: order((kv[1][0], kv[0][1]))):
+    for (family, group), names in sorted(families.items(), key=lambda kv: order((kv[1][0], kv[0][1], DET))):
         if len(names) < 3:
             continue
         names = sorted(names)
         cols = []
-        for sampled in (False, True):
-            scores = np.array([[np.mean([r["success"] for r in found[(n, group, sampled)].values()])] for n in names])
+        for motions in (DET, "sampled"):
+            scores = np.array([[np.mean([r["success"] for r in found[(n, group, motions)].values()])] for n in names])
             cols.append("{:.3f} [{:.3f}, {:.3f}]".format(*iqm_interval(scores)))
         seeds = ", ".join(label(n).rpartition("/")[2] for n in names)
         out.append(f"| {family} | {group.replace('random:', '')} | {seeds} | {cols[0]} | {cols[1]} |")
@@ -170,14 +179,14 @@ def table(found: dict[Cell, dict[str, dict[str, Any]]]) -> str:
         "robots parked |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for (name, group, sampled), lines in sorted(found.items(), key=lambda kv: order(kv[0])):
-        if not sampled:
+    for (name, group, motions), lines in sorted(found.items(), key=lambda kv: order(kv[0])):
+        if motions == DET:
             continue
-        det = found.get((name, group, False))
-        peer = found.get((PEER, group, False))
-        if det:
-            out.append(row(name, group, "most probable", det, "—", verdict(det, peer)))
-        out.append(row(name, group, "sampled", lines, verdict(lines, det), verdict(lines, peer)))
+        det = found.get((name, group, DET))
+        peer = found.get((PEER, group, DET))
+        if det and motions == "sampled":
+            out.append(row(name, group, DET, det, "—", verdict(det, peer)))
+        out.append(row(name, group, motions, lines, verdict(lines, det), verdict(lines, peer)))
     return "\n".join(out) + "\n"
 
 
