@@ -60,13 +60,9 @@ def by_cell(found: list[dict[str, Any]]) -> dict[tuple[str, int], list[dict[str,
 
 def label(controller: str) -> str:
     """``maskable-ppo:results/obs_ablation/neighbors6/seed0/model.zip`` -> ``neighbors6/seed0``."""
-    if controller == REFERENCE:
-        return "curriculum/seed0 (reference)"
-    if controller in REFERENCES.values():
-        return label(controller.replace("/model.zip", "")) + " (reference)"
     if controller.startswith("maskable-ppo:"):
         run = Path(controller.partition(":")[2]).parent
-        return f"{run.parent.name}/{run.name}"
+        return f"{run.parent.name}/{run.name}" + (" (reference)" if controller in REFERENCES.values() else "")
     return controller
 
 
@@ -112,6 +108,26 @@ def table(cells: dict[tuple[str, int], list[dict[str, Any]]]) -> str:
     return "\n".join(out) + "\n"
 
 
+def pooled(cells: dict[tuple[str, int], list[dict[str, Any]]]) -> str:
+    """Each default-observation run against the same seed's six-neighbour run, the seeds' episodes pooled."""
+    six = "maskable-ppo:results/obs_ablation/neighbors6/{}/model.zip"
+    pairs = [(ref, six.format(seed)) for seed, ref in REFERENCES.items()]
+    out = [
+        "| N | 3 neighbours, seeds 0 + 1 | 6 neighbours, seeds 0 + 1 | differs (p) |",
+        "|---|---|---|---|",
+    ]
+    for n in SIZES:
+        if not all((c, n) in cells for pair in pairs for c in pair):
+            continue
+        three = [r for a, _ in pairs for r in cells[(a, n)]]
+        six = [r for _, b in pairs for r in cells[(b, n)]]
+        k3, k6 = sum(r["success"] for r in three), sum(r["success"] for r in six)
+        differs = "yes" if rates_differ(k3, len(three), k6, len(six)) else "no"
+        p = two_proportion_p_value(k3, len(three), k6, len(six))
+        out.append(f"| {n} | {format_rate(k3, len(three))} | {format_rate(k6, len(six))} | {differs} ({p:.2f}) |")
+    return "\n".join(out) + "\n"
+
+
 def runs() -> str:
     """Per training run: what it changed, wall time, robot-steps, expert calls, the longest labelled episode."""
     out = [
@@ -129,7 +145,9 @@ def runs() -> str:
         shown = [settings.get(k, task.get(k)) for k in SHOWN[:-1]] + [settings["seed"]]
         # The n_envs episode slots step in lockstep, one expert call each per loop pass, and a round
         # starts every slot afresh: no episode of a round gets past calls / n_envs team steps.
-        per_slot = max(r["expert_calls"] // settings["n_envs"] for r in record["rounds"])
+        # An episode also ends at --train-max-steps (unset: the scenario's, 1,500 for thesis and the generator).
+        cap = settings["train_max_steps"] or load_scenario("thesis").max_steps
+        per_slot = min(max(r["expert_calls"] // settings["n_envs"] for r in record["rounds"]), cap)
         name = f"{path.parent.name}/{path.name}" + (" (reference)" if path.parent.name == "curriculum" else "")
         out.append(
             f"| {name} | " + " | ".join(map(str, shown)) + f" | {record['wall_time_s'] / 60:.1f} | "
@@ -140,6 +158,7 @@ def runs() -> str:
 
 def main() -> int:
     """Write ``ablation.md`` here and print it."""
+    cells = by_cell(lines())
     text = (
         "# Observation and episode-length ablation of the team-curriculum DAgger run\n\n"
         "Written by `python results/obs_ablation/report.py` from the episode lines here and in "
@@ -148,9 +167,9 @@ def main() -> int:
         "`random:N=3,obstacles=2,seed=1000000000..1000000099`, the evaluator's default cap. *Differs*: "
         "non-overlapping Wilson intervals or a two-proportion test below 0.05 on the same layouts; "
         "the reference is the team-size curriculum run of `results/teams` (3 neighbours, 3 obstacles).\n\n"
-        + table(by_cell(lines()))
-        + "\nTraining runs\n\n"
-        + runs()
+        + table(cells)
+        + "\nThe observation's neighbour count over both training seeds (episodes pooled; the same layouts "
+        "twice, so a guide, not an independent test)\n\n" + pooled(cells) + "\nTraining runs\n\n" + runs()
     )
     (HERE / "ablation.md").write_text(text)
     print(text)
