@@ -134,12 +134,11 @@ class Row:
 N3 = tuple(comparison.CONDITIONS)
 TEAMS = ("team12", "team24")
 _RL = "results/rl/comparison"
-#: The per-step cost, measured on one capped episode, of the MPCs not run on the teams (the reason in the report).
+#: The per-step cost, measured on one capped episode, of the MPC not run on the teams (the reason in the report).
+_FIRST = "per team step over the first 100 steps of the first layout"
 MEASURED = {
-    ("tube", "team12"): "64.5 ms (p95 114) per team step over the first 100 steps of the first layout, "
-    "about 1-2 min an episode of 800-1,500 steps",
-    ("tube", "team24"): "219 ms (p95 290) per team step over the first 100 steps of the first layout, "
-    "about 3-6 min an episode of 800-1,500 steps",
+    ("tube", "team12"): f"64.5 ms (p95 114) {_FIRST}, about 1-2 min an episode of 800-1,500 steps",
+    ("tube", "team24"): f"219 ms (p95 290) {_FIRST}, about 3-6 min an episode of 800-1,500 steps",
 }
 
 
@@ -163,7 +162,11 @@ def _teams(stem: str) -> dict[str, Source]:
 
 
 def rows(measured: dict[tuple[str, str], str] | None = None) -> list[Row]:
-    """Every row, in the report's order: the MPCs, ``cbf``, then the learned policies by family."""
+    """Every row, in the report's order: the MPCs, ``cbf``, then the learned policies by family.
+
+    Args:
+        measured: (controller, condition) -> the measured cost that cuts the cell (default :data:`MEASURED`).
+    """
     costs = MEASURED if measured is None else measured
     mpc_cut = {
         name: {c: f"not run: {costs[name, c]}" for c in TEAMS if (name, c) in costs}
