@@ -135,16 +135,16 @@ def _percent(k: int, n: int) -> str:
 
 
 def overview(rows: list[Row], found: dict[tuple[str, str], Any]) -> str:
-    """Rows by condition: ``success / collisions`` in percent with their Wilson intervals; n in the header."""
+    """Rows by condition: ``success / collisions`` in percent with their Wilson intervals and n; ``—``: cut."""
     conditions = list(CONDITIONS)
-    header = [f"{CONDITIONS[c].text}" for c in conditions]
+    header = [CONDITIONS[c].short for c in conditions]
     out = ["| row | " + " | ".join(header) + " |", "|---|" + "---|" * len(conditions)]
     for row in rows:
         texts = []
         for c in conditions:
             lines = found[row.label, c]
             if lines is None:
-                texts.append("cut")
+                texts.append("—")
             elif not lines:
                 texts.append("not run yet")
             else:
@@ -203,6 +203,8 @@ def report(rows: list[Row], out: Path) -> str:
         "`settings.json`: a fine-tuned run adds the run it started from (`own + init`).",
         "",
         "## Overview (success / episodes with a collision, % [Wilson 95 %])",
+        "",
+        "—: not run (the condition's table says why).",
         "",
         overview(rows, found),
         "## Per condition",
