@@ -210,6 +210,12 @@ def rows(measured: dict[tuple[str, str], str] | None = None) -> list[Row]:
                             "thesis_mult": "results/mappo/episodes_mult.jsonl.gz",
                             "heldout": "results/mappo/episodes_heldout.jsonl.gz"}, by_name=True), tag="mappo"),
     ]  # fmt: skip
+    for seed in range(3):
+        folder = f"results/mappo_masked/seed{seed}"
+        out.append(Row(f"MAPPO BenchMARL, masks, seed{seed}", f"benchmarl:{folder}/policy.pt", "learned",
+                       group="MAPPO BenchMARL, masks", run=folder, stored=_runs(folder),
+                       cut={c: "not run: trained on the thesis layout alone (40-54 % of the N = 3 held-out layouts)"
+                            for c in TEAMS}))  # fmt: skip
     return out
 
 
