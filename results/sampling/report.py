@@ -190,6 +190,41 @@ def table(found: dict[Cell, dict[str, dict[str, Any]]]) -> str:
     return "\n".join(out) + "\n"
 
 
+def disturbed_table() -> str:
+    """Thesis under multiplicative bounded 0.4 (``disturbed/``): each run sampled beside its deterministic lines.
+
+    The layout is one; the 100 episode seeds draw the disturbance, so episodes pair by seed.
+    """
+    out = [
+        "Thesis layout under multiplicative bounded 0.4, episode seeds 0..99 (the disturbance drawn per seed; "
+        "episodes paired by seed), lines in `disturbed/` beside "
+        "`results/dagger_ft/seedS/comparison/thesis_mult.jsonl.gz`.",
+        "",
+        "| policy | most probable | sampled | collisions, sampled | success differs |",
+        "|---|---|---|---|---|",
+    ]
+    scores = {DET: [], "sampled": []}
+    for path in sorted((HERE / "disturbed").glob("*.jsonl.gz")):
+        sampled = {line["seed"]: line for line in read_lines(path)}
+        run = path.name.removesuffix("_thesis_mult.jsonl.gz").replace("dagger_ft_", "")
+        det = {line["seed"]: line for line in read(ROOT / f"results/dagger_ft/{run}/comparison/thesis_mult.jsonl.gz")}
+        if sorted(det) != sorted(sampled):
+            continue
+        k_det, k_s = (sum(r["success"] for r in lines.values()) for lines in (det, sampled))
+        n = len(sampled)
+        scores[DET].append([k_det / n])
+        scores["sampled"].append([k_s / n])
+        collisions = sum(r["collisions"] > 0 for r in sampled.values())
+        out.append(
+            f"| dagger_ft/{run} | {format_rate(k_det, n)} | {format_rate(k_s, n)} | {format_rate(collisions, n)} | "
+            f"{verdict(sampled, det)} |"
+        )
+    if len(scores[DET]) >= 3:
+        det_iqm, s_iqm = ("{:.3f} [{:.3f}, {:.3f}]".format(*iqm_interval(np.array(scores[m]))) for m in scores)
+        out.append(f"| IQM over the runs | {det_iqm} | {s_iqm} | | |")
+    return "\n".join(out) + "\n" if len(out) > 4 else ""
+
+
 def main() -> int:
     """Write ``table.md`` here and print it."""
     found = cells()
@@ -199,7 +234,12 @@ def main() -> int:
         "lines they are compared with (`REFERENCES` in the script). One episode per layout, no disturbance. "
         "*Differs*: non-overlapping Wilson intervals or a two-proportion test below 0.05; in brackets the "
         "layouts the row parks and the other does not (+), the reverse (-), and the exact McNemar p of that "
-        "split. The median parked step is over the episodes that parked.\n\n" + table(found) + "\n" + iqm_table(found)
+        "split. The median parked step is over the episodes that parked.\n\n"
+        + table(found)
+        + "\n"
+        + iqm_table(found)
+        + "\n"
+        + disturbed_table()
     )
     (HERE / "table.md").write_text(text)
     print(text)
