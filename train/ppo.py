@@ -69,6 +69,8 @@ Curriculum = Literal["none", "random"]
 ALGORITHMS: tuple[str, ...] = typing.get_args(Algorithm)
 CURRICULA: tuple[str, ...] = typing.get_args(Curriculum)
 
+#: The env's own settings: the defaults of the task flags below, written once (in TaskSettings).
+_ENV = TaskSettings()
 #: The TaskSettings fields that are flags of swarm-train (action_mask follows from --algo and --shield).
 TASK_FIELDS = (
     "collision", "n_neighbors", "n_obstacles_observed", "progress_weight", "park_bonus", "time_penalty",
@@ -133,19 +135,19 @@ class TrainSettings:
     """execute the shielded motions in training (SPEC section 10) and evaluate behind the shield"""
     train_max_steps: int | None = None
     """episode length in training; unset: the scenario's max_steps"""
-    collision: CollisionMode = "terminate"
+    collision: CollisionMode = _ENV.collision
     """episode end in training: terminate at the first collision, or continue (penalised at every step)"""
-    n_neighbors: int = 3
+    n_neighbors: int = _ENV.n_neighbors
     """robots observed per robot, the nearest ones (zero-padded); saved with the model, evaluation observes the same"""
-    n_obstacles_observed: int = 3
+    n_obstacles_observed: int = _ENV.n_obstacles_observed
     """obstacles observed per robot, the nearest surfaces (zero-padded); saved with the model"""
-    progress_weight: float = 1.0
+    progress_weight: float = _ENV.progress_weight
     """reward per step of progress to the goal (in units of the largest one-step displacement)"""
-    park_bonus: float = 10.0
+    park_bonus: float = _ENV.park_bonus
     """reward on entering the goal tolerance (taken back on leaving it)"""
-    time_penalty: float = 0.01
+    time_penalty: float = _ENV.time_penalty
     """cost per step of each robot not parked"""
-    collision_penalty: float = 20.0
+    collision_penalty: float = _ENV.collision_penalty
     """cost per step of each robot in collision"""
     n_steps: int = 256
     """PPO rollout length per sub-environment"""
