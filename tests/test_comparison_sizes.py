@@ -10,7 +10,8 @@ import pytest
 
 from swarm_env.scenario import expand_scenarios
 from train import adapter, curriculum
-from train.comparison_sizes import CONDITIONS, TEAMS, Row, Source, cell_lines, main, missing, rows
+from train.comparison_cli import main
+from train.comparison_sizes import CONDITIONS, TEAMS, Row, Source, cell_lines, missing, rows
 from train.comparison_tables import condition_table, iqm_table, reference, summary, training_cost
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -209,28 +209,6 @@ def test_weights_changed_in_place_are_followed(states):
     assert (controller._mode(obs, masks)[0] == 1).all() and (before == 0).any() and controller.numpy_actor.current()
 
 
-def test_a_hook_registered_on_the_actor_is_run_as_the_library_runs_it(states):
-    """A forward hook changes what torch computes: the step goes through the library's calls and follows it."""
-    import torch
-
-    from train.policy import MaskablePPOController
-
-    scenario, team_states = states
-    controller = MaskablePPOController(scenario, model=MODEL)
-    poses = team_states[0]
-    obs, masks = controller.observations(poses), np.ones((24, 2), dtype=bool)
-    assert (controller._mode(obs, masks)[0] == 0).any()
-    drive = torch.tensor([0.0, 100.0])
-    handle = controller.model.policy.action_net.register_forward_hook(lambda module, args, out: out + drive)
-    try:
-        assert not controller.actor.plain()
-        np.testing.assert_array_equal(controller._mode(obs, masks)[0], _predict(controller, obs, masks))
-        assert (controller._mode(obs, masks)[0] == 1).all()
-    finally:
-        handle.remove()
-    assert controller.actor.plain()
-
-
 def test_only_the_architectures_the_bound_covers_get_a_numpy_copy():
     """Tanh MLPs over a flat or GoalFeatures input do; a ReLU net or float64 weights stay with torch."""
     import torch
@@ -246,14 +224,15 @@ def test_only_the_architectures_the_bound_covers_get_a_numpy_copy():
         return MaskableActorCriticPolicy(box, motions, lambda _: 1e-3, **{"net_arch": [16, 16], **kwargs})
 
     assert NumpyActor.of(policy()) is not None
-    assert NumpyActor.of(policy(features_extractor_class=GoalFeatures)) is not None
+    assert NumpyActor.of(policy(features_extractor_class=GoalFeatures), GoalFeatures) is not None
+    assert NumpyActor.of(policy(features_extractor_class=GoalFeatures)) is None  # the class not named: not covered
     assert NumpyActor.of(policy(activation_fn=torch.nn.ReLU)) is None
     assert NumpyActor.of(policy(net_arch=[])) is None
     assert NumpyActor.of(policy().double()) is None
     goal = policy(features_extractor_class=GoalFeatures, net_arch=[32, 32, 32])  # untrained, three layers
     with torch.no_grad():
         goal.action_net.weight.mul_(300.0)  # sb3 initialises the head at gain 0.01: every robot near a tie
-    actor, rng, decided = NumpyActor.of(goal), np.random.default_rng(3), 0
+    actor, rng, decided = NumpyActor.of(goal, GoalFeatures), np.random.default_rng(3), 0
     for _ in range(30):
         obs = rng.normal(0.0, 1.0, (24, 29)).astype(np.float32)
         obs[:, 4] = np.hypot(obs[:, 2], obs[:, 3])  # the goal's distance, as the env gives it

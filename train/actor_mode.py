@@ -8,8 +8,8 @@ torch operation and module call costs 5-20 us of dispatch, so this module keeps 
 arithmetic and drops the overhead, in two steps, each exact:
 
 - :class:`ActorPath`: the same torch kernels on the same tensors (so the logits are the
-  library's bit for bit), each module's ``forward`` called directly where no hook is
-  registered (then that is exactly what calling the module does, ``torch.nn.Module._call_impl``).
+  library's bit for bit), each module's ``forward`` called directly (what calling the module
+  does, less its hooks: the team step does not run a hook registered on the actor).
 - :func:`masked_argmax`: the argmax of the masked logits in numpy, returned only where it
   provably equals the chain's. Every step of the chain applies one value shared by all of a
   robot's entries (a subtraction, the softmax's shift, its divisor), so, rounding aside, it
@@ -37,21 +37,10 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel
 from stable_baselines3.common.preprocessing import is_image_space
 from torch.nn import functional
-from torch.nn.modules import module as torch_module
 
 #: Logits beyond this size go to the chain itself: from 5e7 on, a masked motion's -1e8 could outweigh an
 #: allowed one (the chain would pick a masked motion), so the proof needs them well below.
 LARGEST = 1e6
-
-
-def _global_hooks() -> bool:
-    """Whether a global module hook is registered (it would run around every module's ``forward``)."""
-    return bool(
-        torch_module._global_forward_hooks
-        or torch_module._global_forward_pre_hooks
-        or torch_module._global_backward_hooks
-        or torch_module._global_backward_pre_hooks
-    )
 
 
 class ActorPath:
@@ -78,25 +67,25 @@ class ActorPath:
         self.direct = isinstance(self.net, torch.nn.Sequential) and isinstance(space, spaces.Box) and not image
 
     def plain(self) -> bool:
-        """Whether the policy's actor is the library's plain computation: no hook, no replaced module or method.
+        """Whether the policy's actor is the library's plain computation: no replaced module or method.
 
-        Then calling a module is calling its class's ``forward`` (``torch.nn.Module._call_impl``),
-        which the fast paths (this class's and :mod:`train.numpy_actor`'s) rely on. A hook, an
-        instance's own ``forward`` (or the extractor's ``forward_actor``: a spy, a patch) or a
-        module swapped in sends the step through the library's calls.
+        Then calling a module is calling its class's ``forward``, which the fast paths (this
+        class's and :mod:`train.numpy_actor`'s) rely on. An instance's own ``forward`` (or the
+        extractor's ``forward_actor``: a spy, a patch) or a module swapped in sends the step
+        through the library's calls. Module hooks are not looked for (torch has no public way to
+        list them): the deterministic team step does not run a hook registered on the actor's
+        modules; ``model.predict`` and the sampled step do.
         """
-        policy = self.policy
+        policy = self.policy  # a module's attribute is its registered submodule of that name
         return (
             self.direct
-            and not _global_hooks()
-            and not any(m._forward_hooks or m._forward_pre_hooks or m._backward_hooks for m in self.modules)
-            and not any(m._backward_pre_hooks or "forward" in m.__dict__ for m in self.modules)
-            and "forward_actor" not in self.mlp.__dict__
-            and policy._modules.get("mlp_extractor") is self.mlp
-            and policy._modules.get("pi_features_extractor") is self.extractor
-            and policy._modules.get("action_net") is self.head
-            and self.mlp._modules.get("policy_net") is self.net
-            and tuple(self.net._modules.values()) == tuple(self.layers)  # modules compare by identity
+            and not any("forward" in vars(m) for m in self.modules)
+            and "forward_actor" not in vars(self.mlp)
+            and getattr(policy, "mlp_extractor", None) is self.mlp
+            and getattr(policy, "pi_features_extractor", None) is self.extractor
+            and getattr(policy, "action_net", None) is self.head
+            and getattr(self.mlp, "policy_net", None) is self.net
+            and tuple(self.net) == tuple(self.layers)  # modules compare by identity
         )
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
@@ -109,7 +98,7 @@ class ActorPath:
         for layer in (*self.layers, self.head):
             kind = type(layer)
             if kind is torch.nn.Linear:
-                x = functional.linear(x, layer._parameters["weight"], layer._parameters["bias"])
+                x = functional.linear(x, layer.weight, layer.bias)
             elif kind is torch.nn.Tanh:
                 x = torch.tanh(x)
             else:

@@ -195,7 +195,7 @@ def report(rows: list[Row], out: Path) -> str:
     text = [
         "# Learned policies beside the MPCs, cbf and distributed at N = 3, 12 and 24",
         "",
-        "Written by `swarm-comparison` (`python -m train.comparison_sizes`) from the episode lines alone "
+        "Written by `swarm-comparison` (`python -m train.comparison_cli`) from the episode lines alone "
         "(`--report-only`). Rates over episodes with their Wilson 95 % interval and count. *Differs*: "
         "non-overlapping Wilson intervals or a two-proportion test below 0.05 (`rates_differ`) against the "
         "condition's reference. ms / step: wall clock of one team step of the controller (the shield's where "

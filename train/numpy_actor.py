@@ -81,8 +81,9 @@ class NumpyActor:
     ) -> None:
         self.weights = weights
         self.goal_features = goal_features
-        self._owners = [(module, name, module._parameters[name]) for module, name in owners]
-        self._versions = [tensor._version for *_, tensor in self._owners]
+        # What each weight and bias held when copied, to tell a tensor changed in place (or replaced) at each step.
+        self._owners = [(module, name, getattr(module, name)) for module, name in owners]
+        self._copied = [tensor.detach().numpy().copy() for *_, tensor in self._owners]
         self.rows = max(1, PRODUCT_SIZE // max(w.size for w, _ in weights))
         self._abs = [(np.abs(w.astype(np.float64)), np.abs(b.astype(np.float64))) for w, b in weights]
         self._gammas = [gamma(w.shape[0] + 1) for w, _ in weights]
@@ -104,12 +105,17 @@ class NumpyActor:
         self._log_motions = float(np.log(weights[-1][1].size))
 
     @classmethod
-    def of(cls, policy: ActorCriticPolicy) -> NumpyActor | None:
-        """The numpy copy of ``policy``'s actor, or ``None`` for an architecture this module does not cover."""
-        from train.policy import GoalFeatures
+    def of(cls, policy: ActorCriticPolicy, goal_features: type | None = None) -> NumpyActor | None:
+        """The numpy copy of ``policy``'s actor, or ``None`` for an architecture this module does not cover.
 
+        Args:
+            policy: the sb3 actor-critic policy.
+            goal_features: the class :class:`train.policy.GoalFeatures` (passed in, so that this
+                module does not import its caller); unset: only a flattening extractor is covered.
+        """
         extractor = policy.pi_features_extractor
-        if type(extractor) not in (FlattenExtractor, GoalFeatures) or len(policy.observation_space.shape) != 1:
+        covered = (FlattenExtractor,) if goal_features is None else (FlattenExtractor, goal_features)
+        if type(extractor) not in covered or len(policy.observation_space.shape) != 1:
             return None
         modules = list(policy.mlp_extractor.policy_net)
         pairs = [modules[k : k + 2] for k in range(0, len(modules), 2)]
@@ -125,13 +131,13 @@ class NumpyActor:
         if not all(float(np.abs(w).sum(axis=0).max() + np.abs(b).max()) <= LARGEST for w, b in weights):
             return None
         owners = [(m, name) for m in linears for name in ("weight", "bias")]
-        return cls(weights, type(extractor) is GoalFeatures, owners)
+        return cls(weights, goal_features is not None and type(extractor) is goal_features, owners)
 
     def current(self) -> bool:
-        """Whether the policy still holds the weight tensors copied, unchanged since (their version counters)."""
+        """Whether the policy still holds the weight tensors copied, with the values copied (compared exactly)."""
         return all(
-            module._parameters.get(name) is tensor and tensor._version == version
-            for (module, name, tensor), version in zip(self._owners, self._versions, strict=True)
+            getattr(module, name) is tensor and np.array_equal(tensor.detach().numpy(), copied)
+            for (module, name, tensor), copied in zip(self._owners, self._copied, strict=True)
         )
 
     def forward(self, obs: np.ndarray) -> list[np.ndarray]:

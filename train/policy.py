@@ -155,7 +155,7 @@ class PPOController(Controller):
         self.model = load_model(model, self.algorithm)
         self.model.policy.set_training_mode(False)  # as model.predict sets it
         self.actor = ActorPath(self.model.policy)
-        self.numpy_actor = NumpyActor.of(self.model.policy)
+        self.numpy_actor = NumpyActor.of(self.model.policy, GoalFeatures)
         saved = getattr(self.model, "swarm_task", None) or {}
         self.task_settings = TaskSettings(**{k: saved[k] for k in OBSERVATION_FIELDS if k in saved})
         self.task = Task(self.scenario, self.task_settings, 1)
@@ -231,7 +231,7 @@ class PPOController(Controller):
         """
         plain = self.actor.plain()  # no hook or replaced method: the numpy copy computes what torch would
         if plain and self.numpy_actor is not None and not self.numpy_actor.current():  # weights changed in place
-            self.numpy_actor = NumpyActor.of(self.model.policy)
+            self.numpy_actor = NumpyActor.of(self.model.policy, GoalFeatures)
         motions = self.numpy_actor.mode(obs, masks) if plain and self.numpy_actor is not None else None
         if motions is not None:
             return motions, True
