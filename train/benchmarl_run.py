@@ -303,13 +303,14 @@ def run(args: RunSettings) -> dict[str, Any]:
     experiment, curve, wall = train(args)
     torch.save(export_policy(experiment, args), out / "policy.pt")
     write_curve(curve.rows, out, f"BenchMARL {args.algo.upper()} on {args.scenario}")
+    robot_steps = experiment.total_frames * experiment.test_env.base_env.n_robots
     record = {
         "settings": dataclasses.asdict(args),
         "versions": versions(),
         "frames_done": experiment.total_frames,
-        "robot_steps_done": experiment.total_frames * experiment.test_env.base_env.n_robots,
+        "robot_steps_done": robot_steps,
         # The robot-steps under the name of swarm-train's settings.json, where train.multirun reads a run's cost.
-        "timesteps_done": experiment.total_frames * experiment.test_env.base_env.n_robots,
+        "timesteps_done": robot_steps,
         "wall_time_s": round(wall, 1),
         "frames_per_s": round(experiment.total_frames / wall, 1),
         "curve": curve.rows,
