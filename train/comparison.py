@@ -313,13 +313,18 @@ PAIRS = [
 ]
 
 
+def parse_choices(parser: argparse.ArgumentParser, flag: str, text: str, known: list[str]) -> list[str]:
+    """The comma list ``text`` of option ``flag``, each one of ``known`` (else the parser's one-line error)."""
+    chosen = [c for c in text.split(",") if c]
+    unknown = [c for c in chosen if c not in known]
+    if unknown:
+        parser.error(f"{flag}: unknown {unknown}; expected some of {known}")
+    return chosen
+
+
 def parse_conditions(parser: argparse.ArgumentParser, text: str) -> list[str]:
     """The ``--conditions`` comma list, each a key of :data:`CONDITIONS` (else the parser's one-line error)."""
-    conditions = [c for c in text.split(",") if c]
-    unknown = [c for c in conditions if c not in CONDITIONS]
-    if unknown:
-        parser.error(f"--conditions: unknown {unknown}; expected some of {list(CONDITIONS)}")
-    return conditions
+    return parse_choices(parser, "--conditions", text, list(CONDITIONS))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,19 +13,14 @@ import argparse
 import sys
 from pathlib import Path
 
+from train.comparison import parse_choices
 from train.comparison_sizes import CONDITIONS, DEFAULT_OUT, rows, run_missing
 from train.comparison_tables import report
 
 
 def _choose(parser: argparse.ArgumentParser, flag: str, text: str | None, known: list[str]) -> list[str]:
     """A comma list of ``known`` names (all of them when ``text`` is ``None``), else the parser's error."""
-    if text is None:
-        return known
-    chosen = [c for c in text.split(",") if c]
-    unknown = [c for c in chosen if c not in known]
-    if unknown:
-        parser.error(f"{flag}: unknown {unknown}; expected some of {known}")
-    return chosen
+    return known if text is None else parse_choices(parser, flag, text, known)
 
 
 def main(argv: list[str] | None = None) -> int:
