@@ -130,7 +130,7 @@ def _near_tie(controller, obs):
 
     def gap(row):
         with torch.no_grad():
-            logits = controller._actor_logits(torch.as_tensor(row[None])).numpy()[0].astype(np.float64)
+            logits = controller.actor(torch.as_tensor(row[None])).numpy()[0].astype(np.float64)
         return logits[1] - logits[0]
 
     rows = obs.astype(np.float64)

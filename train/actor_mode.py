@@ -106,6 +106,16 @@ class ActorPath:
         return x
 
 
+def chain_slack(size: float, motions: int) -> float:
+    """The lead the chain's rounding cannot close: ``2^-15 (1 + L + log M)`` (module docstring).
+
+    Args:
+        size: ``L``, a bound on every ``|logit|``.
+        motions: ``M``, the number of motions.
+    """
+    return 2.0**-15 * (1.0 + size + float(np.log(motions)))
+
+
 def masked_argmax(logits: np.ndarray, masks: np.ndarray | None) -> np.ndarray | None:
     """``(N,)`` int64: the chain's argmax from float32 ``logits`` ``(N, M)`` and ``masks``, or ``None`` where unproven.
 
@@ -120,9 +130,7 @@ def masked_argmax(logits: np.ndarray, masks: np.ndarray | None) -> np.ndarray | 
     top = np.sort(values, axis=1)[:, -2:]  # per robot the next allowed (-inf: none) and the best
     if not (np.isfinite(top[:, -1]).all() and size <= LARGEST):  # no allowed motion, a NaN (sorted last), inf
         return None
-    if values.shape[1] > 1 and float((top[:, 1] - top[:, 0]).min()) <= 2.0**-15 * (
-        1.0 + size + np.log(values.shape[1])
-    ):
+    if values.shape[1] > 1 and float((top[:, 1] - top[:, 0]).min()) <= chain_slack(size, values.shape[1]):
         return None
     return values.argmax(axis=1)
 

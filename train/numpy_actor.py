@@ -43,7 +43,7 @@ import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import FlattenExtractor
 
-from train.actor_mode import LARGEST
+from train.actor_mode import LARGEST, chain_slack
 
 #: Unit roundoff of float32.
 UNIT = 2.0**-24
@@ -102,7 +102,7 @@ class NumpyActor:
             slope *= widest
             offset += TRANSCENDENTAL  # the next tanh's rounding; removed after the head below
         self._offset, self._slope = offset - TRANSCENDENTAL, slope
-        self._log_motions = float(np.log(weights[-1][1].size))
+        self._motions = weights[-1][1].size
 
     @classmethod
     def of(cls, policy: ActorCriticPolicy, goal_features: type | None = None) -> NumpyActor | None:
@@ -232,4 +232,4 @@ class NumpyActor:
         largest = float(bound.max())
         if not (largest <= 1.0 and size + 2.0 * largest <= LARGEST):  # NaN, or logits near the masks' -1e8
             return None
-        return 2.0**-15 * (1.0 + size + 2.0 * largest + self._log_motions)
+        return chain_slack(size + 2.0 * largest, self._motions)

@@ -229,29 +229,25 @@ class PPOController(Controller):
         chain itself otherwise (:mod:`train.actor_mode`). The motions are the library's bit for
         bit (``tests/test_policy_batch.py``).
         """
-        plain = self.actor.plain()  # no hook or replaced method: the numpy copy computes what torch would
-        if plain and self.numpy_actor is not None and not self.numpy_actor.current():  # weights changed in place
-            self.numpy_actor = NumpyActor.of(self.model.policy, GoalFeatures)
-        motions = self.numpy_actor.mode(obs, masks) if plain and self.numpy_actor is not None else None
-        if motions is not None:
-            return motions, True
+        if self.numpy_actor is not None and self.actor.plain():  # no replaced method: numpy computes what torch would
+            if not self.numpy_actor.current():  # weights changed in place
+                self.numpy_actor = NumpyActor.of(self.model.policy, GoalFeatures)
+            motions = None if self.numpy_actor is None else self.numpy_actor.mode(obs, masks)
+            if motions is not None:
+                return motions, True
         with one_torch_thread(), torch.inference_mode():
-            logits = self._actor_logits(torch.as_tensor(obs))
+            logits = self.actor(torch.as_tensor(obs))
             motions = masked_argmax(logits.numpy(), masks)
             if motions is None:
                 motions = library_mode(logits, masks)
             return motions, motions is not None
-
-    def _actor_logits(self, tensor: torch.Tensor) -> torch.Tensor:
-        """The policy's raw action logits at an observation batch: its feature extractor, actor net and action head."""
-        return self.actor(tensor)
 
     def _logits_error(self, obs: np.ndarray) -> ValueError | None:
         """The error for non-finite action logits at ``obs`` (the policy's own layers), or ``None``."""
         policy = self.model.policy
         tensor, _ = policy.obs_to_tensor(obs)
         with one_torch_thread(), torch.no_grad():
-            logits = self._actor_logits(tensor).numpy()
+            logits = self.actor(tensor).numpy()
         bad = np.flatnonzero(~np.isfinite(logits).all(axis=1))
         if not bad.size:
             return None
