@@ -6,7 +6,9 @@ stacked ``(N, obs_dim)`` batch to one motion per robot. A reactive policy has no
 the plan is the first motion of each robot, ``modes`` ``(N, 1)``, like the tube and greedy.
 
 ``maskable-ppo:PATH`` (:class:`MaskablePPOController`) loads an sb3-contrib MaskablePPO model and
-masks its motions with the env's action masks. Both expose ``probabilities(poses)``, the
+masks its motions with the env's action masks. Sampled motions (``deterministic=False``) come from torch's
+global generator, or, with ``sample_seed``, from a generator restarted for each episode from its seed
+(:meth:`PPOController.seed`, which the evaluator calls). Both controllers expose ``probabilities(poses)``, the
 policy's ``(N, M)`` action distribution, which the safety shield uses to break ties.
 
 A policy that cannot give a number is caught where it shows: a model whose weights are not all
@@ -35,7 +37,7 @@ from swarm_env.evaluation.controller import Controller, Plan, build_settings
 from swarm_env.masks import ActionMasker
 from swarm_env.scenario import Scenario
 from swarm_env.task import Task, TaskSettings
-from swarm_env.validation import check_bool
+from swarm_env.validation import check_bool, check_int
 from train.actor_mode import ActorPath, library_mode, masked_argmax
 from train.numpy_actor import NumpyActor
 
@@ -51,13 +53,20 @@ class PPOSettings:
         model: path of the ``model.zip`` written by ``swarm-train`` (``"<memory>"`` for a
             model passed as an object during training).
         deterministic: take the most probable motion (``False``: sample from the policy).
+        sample_seed: with ``deterministic = False``, the seed of the episodes' own generators.
     """
 
     model: str
     deterministic: bool = True
+    sample_seed: int | None = None
+    """Sampled motions: each episode draws from a generator seeded with (episode seed, this), so an episode is the
+    same whatever ran before it. None: torch's global generator, seeded when the model loads and running on across
+    the episodes of one controller. Unused with the most probable motion."""
 
     def __post_init__(self) -> None:
         check_bool("deterministic", self.deterministic)
+        if self.sample_seed is not None:
+            check_int("sample_seed", self.sample_seed, 0)
 
 
 @contextmanager
@@ -74,6 +83,19 @@ def one_torch_thread() -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(before)
+
+
+def episode_generator(sample_seed: int, seed: int) -> torch.Generator:
+    """A torch generator seeded from ``(seed, sample_seed)``: one stream per episode seed and per ``sample_seed``.
+
+    numpy's ``SeedSequence`` mixes the pair, so neighbouring episode seeds give unrelated streams.
+
+    Raises:
+        ValueError: a negative ``seed`` (``sample_seed`` is checked by :class:`PPOSettings`).
+    """
+    check_int("seed", seed, 0)
+    state = np.random.SeedSequence([seed, sample_seed]).generate_state(1, np.uint64)[0]
+    return torch.Generator().manual_seed(int(state))
 
 
 def load_model(model: str | Path | BaseAlgorithm, algorithm: type[BaseAlgorithm] = PPO) -> BaseAlgorithm:
@@ -153,6 +175,9 @@ class PPOController(Controller):
             self.settings_class, self.name, self.scenario, {"model": label, "deterministic": deterministic, **settings}
         )
         self.model = load_model(model, self.algorithm)
+        # After loading, which reseeds torch's global generator: the sampled motions' own generator, or None for it.
+        sample_seed = self.settings.sample_seed
+        self.generator = None if sample_seed is None else episode_generator(sample_seed, 0)
         self.model.policy.set_training_mode(False)  # as model.predict sets it
         self.actor = ActorPath(self.model.policy)
         self.numpy_actor = NumpyActor.of(self.model.policy, GoalFeatures)
@@ -174,6 +199,11 @@ class PPOController(Controller):
                 f"model: {label!r} acts in {action_space}, but scenario {self.scenario.name!r} has "
                 f"{n_motions} motions (Discrete({n_motions}))"
             )
+
+    def seed(self, seed: int) -> None:
+        """Restart the sampled motions' generator for the episode of seed ``seed`` (when ``sample_seed`` is set)."""
+        if self.settings.sample_seed is not None:
+            self.generator = episode_generator(self.settings.sample_seed, seed)
 
     def observations(self, poses: np.ndarray) -> np.ndarray:
         """Per-robot observations ``(N, obs_dim)`` at ``poses`` ``(N, 3)``, the env's own code."""
@@ -213,11 +243,19 @@ class PPOController(Controller):
                     raise self._logits_error(obs) or error from None
                 finite = bool(torch.isfinite(distribution.distribution.logits).all())
                 # Sampling from non-finite logits raises torch's own error: the step's error is named first.
-                actions = distribution.get_actions(deterministic=False).numpy() if finite else None
+                actions = self._sample(distribution.distribution.probs) if finite else None
         if not finite:
             raise self._logits_error(obs) or ValueError(f"{self.name}: {self.settings.model!r}: non-finite logits")
         cost = float(np.sum((np.asarray(poses)[:, :2] - self.scenario.goals) ** 2))
         return Plan(np.asarray(actions, dtype=np.int64).reshape(-1, 1), cost, "feasible")
+
+    def _sample(self, probs: torch.Tensor) -> np.ndarray:
+        """One motion per robot drawn from ``probs`` ``(N, M)``: ``Categorical.sample`` on the episode's generator.
+
+        ``Categorical.sample`` is ``torch.multinomial(probs, 1, True)`` on the global generator; the same call on
+        the episode's generator draws the same motions from the same generator state (``tests/test_policy_seed.py``).
+        """
+        return torch.multinomial(probs, 1, True, generator=self.generator)[:, 0].numpy()
 
     def _mode(self, obs: np.ndarray, masks: np.ndarray | None) -> tuple[np.ndarray | None, bool]:
         """The library's deterministic motions at ``obs`` and whether the logits are finite.
