@@ -74,6 +74,13 @@ class Labels(NamedTuple):
         return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in cls._fields))
 
 
+class EpisodeSource(Protocol):
+    """Where :func:`collect` takes its episodes from: :class:`train.curriculum.Curriculum` or any other source."""
+
+    def draw(self, rng: np.random.Generator) -> tuple[Scenario, str]:
+        """One episode's scenario and the name of its disturbance."""
+
+
 class Learner(Protocol):
     """What DAgger trains: a shared policy over per-robot observations and masks."""
 
@@ -115,7 +122,12 @@ class Rollouts:
 
 
 def _start(
-    curriculum: Curriculum, expert: str | None, rng: np.random.Generator, max_steps: int | None, fixed: dict, task: dict
+    curriculum: EpisodeSource,
+    expert: str | None,
+    rng: np.random.Generator,
+    max_steps: int | None,
+    fixed: dict,
+    task: dict,
 ):
     """A new episode slot: a drawn scenario, its simulator (``task``'s settings) reset with a drawn seed, its expert."""
     from swarm_env.batched import BatchedParking
@@ -136,7 +148,7 @@ def _start(
 
 
 def collect(
-    curriculum: Curriculum,
+    curriculum: EpisodeSource,
     learner: Learner | None,
     expert: str | None,
     robot_steps: int,
@@ -150,7 +162,7 @@ def collect(
     """Run episodes of the curriculum until ``robot_steps`` robot-steps, the expert labelling every state.
 
     Args:
-        curriculum: where the episodes come from.
+        curriculum: where the episodes come from (a :class:`train.curriculum.Curriculum` or another source).
         learner: the policy executed with probability ``1 - beta`` per step (``None``: only the expert).
         expert: a registered controller name (``None``: :func:`default_expert` per episode).
         robot_steps: robot-steps to collect (episodes still running at the end are cut there).

@@ -1,0 +1,118 @@
+"""The stall classifier (train.stalls) on hand-built trajectories; the stall-start episodes of train.stall_dagger."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from swarm_env.scenario import load_scenario
+from train.curriculum import Curriculum
+from train.stalls import (
+    ARC,
+    MARGIN,
+    path_blocker,
+    reproduced,
+    stalled_scenario,
+    unparked_robots,
+    window_displacement,
+)
+
+#: The seed's robot and step on a hand-placed team of three, one obstacle.
+BASE = load_scenario("random:N=3,obstacles=1,seed=0")
+
+
+def layout(starts, goals, centres=((5.0, 5.0),), radii=(0.1,)):
+    """``BASE`` with the given starts ``(x, y, heading)``, goals and obstacles."""
+    return dataclasses.replace(
+        BASE,
+        starts=np.array(starts, dtype=float),
+        goals=np.array(goals, dtype=float),
+        obstacle_centers=np.array(centres, dtype=float).reshape(-1, 2),
+        obstacle_radii=np.array(radii, dtype=float),
+    )
+
+
+def test_window_displacement_is_zero_for_a_spin_and_the_farthest_position_otherwise():
+    steps = 10
+    trajectory = np.zeros((steps + 1, 2, 3))
+    trajectory[:, 0, 2] = 0.38 * np.arange(steps + 1)  # robot 0 spins in place at (0, 0)
+    trajectory[:, 1, 0] = 0.01 * np.arange(steps + 1)  # robot 1 drives 1 cm per step along x
+    assert window_displacement(trajectory, 4).tolist() == pytest.approx([0.0, 0.04])
+    assert window_displacement(trajectory, 100).tolist() == pytest.approx([0.0, 0.10])  # the whole episode
+    with pytest.raises(ValueError, match="window"):
+        window_displacement(trajectory, 0)
+
+
+def test_path_blocker_finds_the_first_thing_along_the_segment():
+    scenario = layout([(0, 0, 0), (1, 0.2, 0), (3, 3, 0)], [(2, 0), (1, 0.2), (3, 3.5)], centres=[(0.5, -0.3)])
+    positions = scenario.starts[:, :2]
+    parked = np.array([False, True, False])
+    # The obstacle's centre lies 0.3 m off the path, within R_obs + R_rob + margin = 0.1 + 0.055 + 0.3, and comes
+    # first (0.5 m along); without it the parked robot 0.2 m off the path at 1 m along, within 2 R_rob + margin.
+    assert path_blocker(0, positions, scenario.goals, parked, scenario) == ("obstacle", 0, 0.5)
+    far = layout(scenario.starts, scenario.goals, centres=[(0.5, -1.0)])
+    assert path_blocker(0, positions, far.goals, parked, far) == ("parked robot", 1, 1.0)
+    assert path_blocker(0, positions, far.goals, np.zeros(3, bool), far) == ("unparked robot", 1, 1.0)
+    # 0.2 m off the path is outside a margin of 0.05 (2 R_rob + 0.05 = 0.16): nothing holds it.
+    assert path_blocker(0, positions, far.goals, parked, far, margin=0.05) == ("nothing", None, None)
+    # Beyond the goal the closest point is the goal itself: a robot 0.3 m past it is next to the goal.
+    past = layout([(0, 0, 0), (2.3, 0, 0), (3, 3, 0)], far.goals, centres=[(0.5, -1.0)])
+    assert path_blocker(0, past.starts[:, :2], past.goals, parked, past) == ("parked robot", 1, 2.0)
+
+
+def test_unparked_robots_classifies_a_hand_built_trajectory():
+    r_rob = BASE.robot.radius
+    # Robot 0 parked on its goal; robot 1 spins 1 m from its goal with an obstacle touching its back
+    # (the arc drives backwards: v < 0); robot 2 drives towards its goal in the open.
+    behind = (2.0 - r_rob - 0.1 - 0.002, 0.0)  # obstacle of radius 0.1, 2 mm behind robot 1
+    scenario = layout([(0, 0, 0), (2, 0, 0), (0, 3, 0)], [(0, 0), (3, 0), (2, 3)], centres=[behind])
+    steps = 400
+    trajectory = np.repeat(scenario.starts[None], steps + 1, axis=0)
+    trajectory[:, 1, 2] = 0.38 * np.arange(steps + 1)[::-1]  # spinning, heading 0 at the end: its arc backs into it
+    trajectory[:, 2, 0] = np.linspace(0.0, 1.0, steps + 1)
+    robots = unparked_robots(trajectory, scenario, window=300)
+    assert [r["robot"] for r in robots] == [1, 2]
+    frozen, moving = robots
+    assert frozen["state"] == "frozen" and frozen["displacement"] == 0.0 and frozen["distance"] == 1.0
+    # The obstacle lies behind the start, 0.157 m from it: next to the path (within 0.1 + 0.055 + 0.3), at 0 m along.
+    assert frozen["arc_masked"] and (frozen["blocker"], frozen["blocker_index"], frozen["blocker_along"]) == (
+        "obstacle",
+        0,
+        0.0,
+    )
+    assert moving["state"] == "moving" and moving["displacement"] == pytest.approx(0.75, abs=1e-3)
+    assert not moving["arc_masked"] and moving["distance"] == pytest.approx(1.0)
+    assert moving["blocker"] == "nothing" and ARC == 1 and MARGIN == 0.3
+
+
+def test_stalled_scenario_keeps_the_task_and_replaces_the_starts():
+    poses = BASE.starts + np.array([0.1, -0.2, 0.3])
+    stalled = stalled_scenario(BASE, poses)
+    assert np.array_equal(stalled.starts, poses) and stalled.name == f"{BASE.name}@stalled"
+    assert np.array_equal(stalled.goals, BASE.goals) and stalled.max_steps == BASE.max_steps
+    assert np.array_equal(stalled.obstacle_centers, BASE.obstacle_centers)
+
+
+def test_reproduced_needs_success_steps_and_every_final_distance():
+    line = {"success": False, "steps": 1500, "final_distance": [0.01, 1.2], "seed": 0}
+    assert reproduced(dict(line), line)
+    assert not reproduced({**line, "final_distance": [0.01, 1.21]}, line)
+    assert not reproduced({**line, "steps": 1499}, line)
+
+
+def test_stall_starts_draws_stalls_at_its_probability_and_the_curriculum_otherwise():
+    from train.stall_dagger import StallStarts
+
+    stall = stalled_scenario(BASE, BASE.starts)
+    curriculum = Curriculum()
+    always = StallStarts((stall,), 1.0, curriculum)
+    assert all(always.draw(np.random.default_rng(k)) == (stall, "none") for k in range(5))
+    never, mine = StallStarts((stall,), 0.0, curriculum), np.random.default_rng(3)
+    drawn, expected = never.draw(mine), curriculum.draw(np.random.default_rng(3))
+    assert drawn[0].name == expected[0].name and drawn[1] == expected[1]
+    share = np.mean([StallStarts((stall,), 0.3, curriculum).draw(mine)[0] is stall for _ in range(2000)])
+    assert share == pytest.approx(0.3, abs=0.04)  # 4 standard errors of 2,000 draws
+    with pytest.raises(ValueError, match="probability"):
+        StallStarts((stall,), 1.5, curriculum)
+    with pytest.raises(ValueError, match="stalls"):
+        StallStarts((), 0.5, curriculum)

@@ -1,0 +1,188 @@
+"""Tables of the stall records (:mod:`train.stalls`) and of the stall-DAgger runs' evaluations.
+
+``python -m train.stalls_report --dir results/stalls`` reads ``DIR/<set>.<policy>.jsonl`` (one
+stall record per failed episode) and the evaluation lines ``DIR/eval/*.jsonl.gz`` beside the
+committed lines they are compared with, and writes ``DIR/STALLS.md``. Every rate goes out with
+its Wilson 95 % interval and count (:func:`swarm_env.evaluation.stats.format_rate`).
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections import Counter
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm_env.evaluation.stats import format_rate, rates_differ
+from swarm_env.evaluation.sweep import read_lines
+from train.stalls import BLOCKERS, read_records
+
+#: The layout sets, in the tables' order: file prefix -> title.
+SETS = {
+    "team24": "N = 24, `random:N=24,obstacles=4,seed=2000000000..2000000019`",
+    "team12": "N = 12, `random:N=12,obstacles=2,seed=2000000000..2000000019`",
+    "heldout": "N = 3, held-out failures of `random:N=3,obstacles=2,seed=1000000000..1000000099`",
+}
+
+
+def robot_table(records: dict[str, list[dict[str, Any]]]) -> list[str]:
+    """Per policy: reproduction, unparked robots, frozen share, path blockers and the arc's mask."""
+    head = "| policy | failed episodes reproduced | unparked robots (per episode) | frozen | frozen: blocker " + (
+        " / ".join(BLOCKERS) + " | moving: blocker " + " / ".join(BLOCKERS) + " | frozen with the arc masked |"
+    )
+    rows = [head, "|" + "---|" * 7]
+    for policy, recs in records.items():
+        robots = [r for rec in recs for r in rec["unparked"]]
+        per = [len(rec["unparked"]) for rec in recs]
+        frozen = [r for r in robots if r["state"] == "frozen"]
+        moving = [r for r in robots if r["state"] == "moving"]
+        by = [Counter(r["blocker"] for r in group) for group in (frozen, moving)]
+        rows.append(
+            f"| {policy} | {sum(r['reproduced'] for r in recs)} / {len(recs)} | {len(robots)} "
+            f"({min(per, default=0)}-{max(per, default=0)}) | {format_rate(len(frozen), len(robots))} | "
+            + " / ".join(str(by[0][b]) for b in BLOCKERS)
+            + " | "
+            + " / ".join(str(by[1][b]) for b in BLOCKERS)
+            + f" | {format_rate(sum(r['arc_masked'] for r in frozen), len(frozen))} |"
+        )
+    return rows
+
+
+def label_table(records: dict[str, list[dict[str, Any]]], expert: str) -> list[str]:
+    """Per policy, over the frozen robots' last-window states: the arc allowed, the expert's arc, the policy's."""
+    rows = [
+        f"| policy | frozen robots | window states | arc allowed | {expert} arcs (allowed) | frozen robots "
+        f"{expert} arcs at least once | policy's argmax arc | policy's mean P(arc) where {expert} arcs | "
+        f"its largest P(arc) where allowed (median over robots) |",
+        "|" + "---|" * 8,
+    ]
+    for policy, recs in records.items():
+        entries = []
+        for rec in recs:
+            frozen = {r["robot"] for r in rec["unparked"] if r["state"] == "frozen"}
+            entries += [e for e in rec["labels"].get(expert, []) if e["robot"] in frozen]
+        if not entries:
+            continue
+        states = sum(e["states"] for e in entries)
+        allowed = sum(e["arc_allowed"] for e in entries)
+        taught = sum(e["expert_arc_allowed"] for e in entries)
+        taught_entries = [e for e in entries if e["expert_arc_allowed"]]
+        weighted = sum(e["policy_p_arc_at_expert_arc"] * e["expert_arc_allowed"] for e in taught_entries)
+        peaks = [e["policy_p_arc_max"] for e in entries if e["policy_p_arc_max"] is not None]
+        rows.append(
+            f"| {policy} | {len(entries)} | {states} | {format_rate(allowed, states)} | "
+            f"{format_rate(taught, states)} | "
+            f"{format_rate(sum(e['expert_arc_allowed'] > 0 for e in entries), len(entries))} | "
+            f"{sum(e['policy_arc'] for e in entries)} | "
+            f"{weighted / taught if taught else float('nan'):.4f} | "
+            f"{float(np.median(peaks)) if peaks else float('nan'):.4f} |"
+        )
+    return rows
+
+
+def recovery_table(records: dict[str, list[dict[str, Any]]], expert: str) -> list[str]:
+    """Per policy: the expert started from the stalled team parks every robot? And the stalled ones?"""
+    rows = [
+        f"| policy | {expert} parks the whole team from the stall | stalled robots it parks | its steps (median) |",
+        "|---|---|---|---|",
+    ]
+    for policy, recs in records.items():
+        runs = [(rec["recovery"][expert], len(rec["unparked"])) for rec in recs if expert in rec["recovery"]]
+        if not runs:
+            continue
+        steps = [run["steps"] for run, _ in runs if run["success"]]
+        rows.append(
+            f"| {policy} | {format_rate(sum(run['success'] for run, _ in runs), len(runs))} | "
+            f"{format_rate(sum(run['stalled_parked'] for run, _ in runs), sum(n for _, n in runs))} | "
+            f"{int(np.median(steps)) if steps else '—'} |"
+        )
+    return rows
+
+
+def outcome(lines: list[dict[str, Any]]) -> tuple[int, int, int]:
+    """Successes, episodes and episodes with a collision."""
+    return sum(bool(ln["success"]) for ln in lines), len(lines), sum(ln["collisions"] > 0 for ln in lines)
+
+
+def comparison_table(rows: Sequence[tuple[str, list[dict[str, Any]]]], references: Sequence[str]) -> list[str]:
+    """Success and collisions of each row, and whether its success differs from each reference row's."""
+    table = dict(rows)
+    out = [
+        "| policy | success | episodes with a collision | " + " | ".join(f"vs {r}" for r in references) + " |",
+        "|" + "---|" * (3 + len(references)),
+    ]
+    for name, lines in rows:
+        k, n, c = outcome(lines)
+        verdicts = []
+        for ref in references:
+            rk, rn, _ = outcome(table[ref])
+            if ref == name:
+                verdicts.append("—")
+            else:
+                side = "higher" if k / n > rk / rn else "lower"
+                verdicts.append(f"{side}, differs" if rates_differ(k, n, rk, rn) else "no difference")
+        out.append(f"| {name} | {format_rate(k, n)} | {format_rate(c, n)} | " + " | ".join(verdicts) + " |")
+    return out
+
+
+def report(directory: Path, groups: dict[str, list[tuple[str, Path, str]]]) -> str:
+    """The markdown of ``STALLS.md``: the stall tables per set, then the evaluations in ``groups``.
+
+    Args:
+        directory: where the stall records lie.
+        groups: evaluated set title -> rows ``(name, lines file, controller name)``.
+    """
+    parts = ["# Stalls of the learned policies, and DAgger from stalled states", ""]
+    for prefix, title in SETS.items():
+        files = sorted(directory.glob(f"{prefix}.*.jsonl"))
+        if not files:
+            continue
+        records = {f.name.split(".")[1]: read_records(f) for f in files}
+        parts += [f"## {title}", "", *robot_table(records), ""]
+        experts = sorted({e for recs in records.values() for rec in recs for e in rec["recovery"]})
+        for expert in experts:
+            parts += [*label_table(records, expert), "", *recovery_table(records, expert), ""]
+    for title, rows in groups.items():
+        loaded = []
+        for name, path, controller in rows:
+            lines = [ln for ln in read_lines(path) if ln["controller"] == controller]
+            if lines:
+                loaded.append((name, lines))
+        references = [name for name, _ in loaded if name in ("distributed", "init")]
+        parts += [f"## Evaluation: {title}", "", *comparison_table(loaded, references), ""]
+    return "\n".join(parts)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m train.stalls_report``: writes ``DIR/STALLS.md``."""
+    parser = argparse.ArgumentParser(prog="python -m train.stalls_report", description=__doc__.split("\n")[0])
+    parser.add_argument("--dir", default="results/stalls")
+    parser.add_argument("--runs", nargs="*", default=[], help="stall-DAgger run folders under DIR/train")
+    parser.add_argument("--init", default="results/dagger_ft/seed2/model.zip", help="the runs' warm start")
+    args = parser.parse_args(argv)
+    directory = Path(args.dir)
+    init = f"maskable-ppo:{args.init}"
+    groups: dict[str, list[tuple[str, Path, str]]] = {}
+    for n, size in ((24, "team24"), (12, "team12")):
+        rows = [
+            ("distributed", Path(f"results/teams/distributed_N{n}.jsonl.gz"), "distributed"),
+            ("init", Path(f"results/comparison/{size}.dagger_ft.jsonl.gz"), init),
+        ]
+        rows += [(run, directory / f"eval/{size}.{run}.jsonl.gz", f"maskable-ppo:{directory}/train/{run}/model.zip")
+                 for run in args.runs]  # fmt: skip
+        groups[SETS[size].split(",")[0] + ", 20 layouts"] = rows
+    held = [
+        ("distributed", Path("results/comparison/heldout.mpc.jsonl.gz"), "distributed"),
+        ("init", Path(args.init).parent / "comparison/heldout.jsonl.gz", init),
+    ]
+    held += [(run, directory / f"eval/heldout.{run}.jsonl.gz", f"maskable-ppo:{directory}/train/{run}/model.zip")
+             for run in args.runs]  # fmt: skip
+    groups["N = 3, 100 held-out layouts"] = held
+    (directory / "STALLS.md").write_text(report(directory, groups) + "\n")
+
+
+if __name__ == "__main__":
+    main()
