@@ -116,3 +116,35 @@ def test_stall_starts_draws_stalls_at_its_probability_and_the_curriculum_otherwi
         StallStarts((stall,), 1.5, curriculum)
     with pytest.raises(ValueError, match="stalls"):
         StallStarts((), 0.5, curriculum)
+
+
+def test_report_counts_robots_blockers_labels_and_recovery_of_hand_built_records():
+    from swarm_env.evaluation.stats import format_rate
+    from train.stalls_report import label_table, recovery_table, robot_table
+
+    def robot(i, state, blocker, masked):
+        return {"robot": i, "state": state, "blocker": blocker, "arc_masked": masked}
+
+    def labels(i, allowed, taught, p):
+        return {"robot": i, "states": 300, "arc_allowed": allowed, "expert_arc_allowed": taught, "policy_arc": 0,
+                "policy_p_arc_at_expert_arc": p, "policy_p_arc_max": p}  # fmt: skip
+
+    records = {
+        "p": [
+            {"reproduced": True,
+             "unparked": [robot(1, "frozen", "parked robot", True), robot(4, "moving", "nothing", False)],
+             "labels": {"x": [labels(1, 100, 10, 0.02), labels(4, 300, 0, None)]},
+             "recovery": {"x": {"success": True, "steps": 120, "stalled_parked": 2}}},
+            {"reproduced": False, "unparked": [robot(0, "frozen", "obstacle", False)],
+             "labels": {"x": [labels(0, 200, 30, 0.06)]},
+             "recovery": {"x": {"success": False, "steps": 1500, "stalled_parked": 0}}},
+        ]
+    }  # fmt: skip
+    row = robot_table(records)[2]
+    assert row.startswith(f"| p | 1 / 2 | 3 (1-2) | {format_rate(2, 3)} | 1 / 0 / 1 / 0 | 0 / 0 / 0 / 1 |")
+    assert row.endswith(f"| {format_rate(1, 2)} |")
+    # Frozen robots only (1 and 0): 600 states, 300 allowed, 40 taught; P(arc) weighted by the taught states.
+    cells = label_table(records, "x")[2].split(" | ")
+    assert cells[1:7] == ["2", "600", format_rate(300, 600), format_rate(40, 600), format_rate(2, 2), "0"]
+    assert float(cells[7]) == pytest.approx((10 * 0.02 + 30 * 0.06) / 40, abs=1e-4)
+    assert recovery_table(records, "x")[2] == f"| p | {format_rate(1, 2)} | {format_rate(2, 3)} | 120 |"
