@@ -90,12 +90,19 @@ class ParkingEnv(ParallelEnv):
     | parking | ``+park_bonus`` on entering the tolerance, ``-park_bonus`` on leaving it | 10.0 |
     | time | ``-time_penalty`` for every step not parked | 0.01 |
     | collision | ``-collision_penalty`` for every step in collision (robot or obstacle) | 20.0 |
+    | clearance | ``-clearance_weight * (1 - min(max(c, 0), m) / m)`` every step, ``m = clearance_margin`` | 0.0 (off) |
 
     Progress and parking are differences of a potential (``-d / (a_1 T)`` and ``parked``), so
     wandering back and forth, in and out of the tolerance, earns nothing; the time penalty
     makes the team want to finish early, which the termination when all are parked rewards
     (no reward is left to farm after it). The collision penalty exceeds the time penalty of a
     whole episode, so ending an episode by colliding never pays.
+
+    The clearance term (off by default, ``clearance_margin`` 0.1 m) shapes the approach to
+    contact: ``c`` is the robot's smallest clearance to another robot or an obstacle at the
+    sampling instant (the one it observes), parked or not; the cost is zero from
+    ``clearance_margin`` on, rises linearly to ``clearance_weight`` at contact and stays there
+    in an overlap. With ``clearance_weight = 0`` it is not computed: the reward is the same bits.
 
     ## Starting state
 
@@ -140,7 +147,8 @@ class ParkingEnv(ParallelEnv):
     - ``collision``: ``"terminate"`` (default) or ``"continue"``.
     - ``n_neighbors`` (3), ``n_obstacles_observed`` (3): observation slots.
     - ``progress_weight`` (1.0), ``park_bonus`` (10.0), ``time_penalty`` (0.01),
-      ``collision_penalty`` (20.0): reward weights.
+      ``collision_penalty`` (20.0), ``clearance_weight`` (0.0): reward weights;
+      ``clearance_margin`` (0.1 m, ``> 0``): where the clearance term starts.
     - ``action_mask`` (``False``): add the action masks to the infos.
 
     Every value is validated like a scenario file; an unknown argument or a bad value raises

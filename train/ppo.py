@@ -74,7 +74,7 @@ _ENV = TaskSettings()
 #: The TaskSettings fields that are flags of swarm-train (action_mask follows from --algo and --shield).
 TASK_FIELDS = (
     "collision", "n_neighbors", "n_obstacles_observed", "progress_weight", "park_bonus", "time_penalty",
-    "collision_penalty",
+    "collision_penalty", "clearance_weight", "clearance_margin",
 )  # fmt: skip
 
 #: Top-level modules of the ``rl`` extra, and how to install it (torch's CPU wheel first).
@@ -149,6 +149,10 @@ class TrainSettings:
     """cost per step of each robot not parked"""
     collision_penalty: float = _ENV.collision_penalty
     """cost per step of each robot in collision"""
+    clearance_weight: float = _ENV.clearance_weight
+    """clearance shaping: most cost per step of each robot, reached at contact (0: no term; TaskSettings)"""
+    clearance_margin: float = _ENV.clearance_margin
+    """clearance shaping: the clearance (m) from which it costs nothing, the cost linear below it"""
     n_steps: int = 256
     """PPO rollout length per sub-environment"""
     batch_size: int = 1024

@@ -36,6 +36,17 @@ class TaskSettings:
             leaving it, so oscillating across the boundary earns nothing.
         time_penalty: cost per step for each robot not parked (the team wants to finish).
         collision_penalty: cost per step for each robot in collision (true geometry).
+        clearance_weight: clearance shaping, the most it costs a robot per step: each robot,
+            parked or not, pays ``clearance_weight * (1 - min(max(c, 0), clearance_margin) /
+            clearance_margin)`` at every step, ``c`` its smallest clearance (m) to another robot
+            or an obstacle at the sampling instant (:class:`~swarm_env.task.Measurements`).
+            Zero at ``c >= clearance_margin``, rising linearly to the full weight at contact,
+            and the full weight in any overlap (``c < 0``). ``0`` (the default) leaves the
+            term out of the computation altogether, so the default reward is that of the env
+            without it, bit for bit. Unlike the progress and parking terms it is not a
+            potential difference: it changes which paths are best, not only how fast they
+            are learnt.
+        clearance_margin: the clearance (m, ``> 0``) from which the shaping costs nothing.
         action_mask: put the allowed motions of every robot in the infos (``action_mask``,
             ``int8`` of length ``M``; :mod:`swarm_env.masks`, SPEC section 10).
     """
@@ -47,6 +58,8 @@ class TaskSettings:
     park_bonus: float = 10.0
     time_penalty: float = 0.01
     collision_penalty: float = 20.0
+    clearance_weight: float = 0.0
+    clearance_margin: float = 0.1
     action_mask: bool = False
 
     def __post_init__(self) -> None:
@@ -55,8 +68,9 @@ class TaskSettings:
         for name in ("n_neighbors", "n_obstacles_observed"):
             if check_int(name, getattr(self, name), 0) > MAX_SLOTS:
                 raise ValueError(f"{name}: at most {MAX_SLOTS} observation slots, got {getattr(self, name)}")
-        for name in ("progress_weight", "park_bonus", "time_penalty", "collision_penalty"):
+        for name in ("progress_weight", "park_bonus", "time_penalty", "collision_penalty", "clearance_weight"):
             check_number(name, getattr(self, name))
+        check_number("clearance_margin", self.clearance_margin, positive=True)
 
     @property
     def obs_dim(self) -> int:

@@ -256,6 +256,10 @@ class Task:
         # Event part of the reward, indexed by 4 collided + 2 parked + parked_before.
         events = np.array([-w.time_penalty, -w.time_penalty - w.park_bonus, w.park_bonus, 0.0])
         self._event_reward = np.concatenate([events, events - w.collision_penalty])
+        # With a zero weight the shaping is not computed at all, so the default reward is the
+        # same bits as the env's without the term (not even a -0.0 added).
+        self._clearance_shaping = w.clearance_weight != 0.0
+        self._clearance_weight, self._clearance_margin = np.array(w.clearance_weight), np.array(w.clearance_margin)
 
     def measure(self, poses: np.ndarray, step: StepMotion | None = None) -> Measurements:
         """Distances, clearances (SPEC section 3), parked and collided flags of ``poses`` ``(B, N, 3)``.
@@ -335,9 +339,10 @@ class Task:
         """Per-robot reward ``(B, N)`` of one step (documented in :class:`swarm_env.env.ParkingEnv`).
 
         ``progress_weight * (d_prev - d) / (a_1 T) + park_bonus * (parked - parked_prev)
-        - time_penalty * (not parked) - collision_penalty * collided``. The first two terms are
+        - time_penalty * (not parked) - collision_penalty * collided``, minus
+        :meth:`clearance_cost` where ``clearance_weight`` is not zero. The first two terms are
         differences of a potential, so a robot gains nothing by going back and forth. The
-        last three depend only on three flags and are looked up in a table of 8 values.
+        next three depend only on three flags and are looked up in a table of 8 values.
         """
         # Flags viewed as uint8 and added to themselves: additions of equal types and shapes
         # are numpy's fast path (no casts to int64, no scalar operands).
@@ -345,7 +350,20 @@ class Task:
         events = collided + collided + parked
         events += events
         events += previous.parked.view(np.uint8)
-        return self._progress_gain * (previous.distance - current.distance) + self._event_reward.take(events)
+        reward = self._progress_gain * (previous.distance - current.distance) + self._event_reward.take(events)
+        if self._clearance_shaping:
+            reward -= self.clearance_cost(current)
+        return reward
+
+    def clearance_cost(self, m: Measurements) -> np.ndarray:
+        """Clearance shaping ``(B, N)``: ``clearance_weight * (1 - min(max(c, 0), margin) / margin)``.
+
+        ``c`` is each robot's smallest clearance to another robot or an obstacle in ``m`` (the
+        sampling instant; ``+inf`` for a robot alone), ``margin`` is ``clearance_margin``
+        (:class:`~swarm_env.task.TaskSettings`). :meth:`reward` subtracts it.
+        """
+        nearest = np.clip(_min_last(m.clearance), 0.0, self._clearance_margin)
+        return self._clearance_weight * (1.0 - nearest / self._clearance_margin)
 
     def episode_end(
         self, m: Measurements, episode_steps: np.ndarray, max_steps: np.ndarray
