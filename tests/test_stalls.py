@@ -1,6 +1,7 @@
 """The stall classifier (train.stalls) on hand-built trajectories; the stall-start episodes of train.stall_dagger."""
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -148,3 +149,26 @@ def test_report_counts_robots_blockers_labels_and_recovery_of_hand_built_records
     assert cells[1:7] == ["2", "600", format_rate(300, 600), format_rate(40, 600), format_rate(2, 2), "0"]
     assert float(cells[7]) == pytest.approx((10 * 0.02 + 30 * 0.06) / 40, abs=1e-4)
     assert recovery_table(records, "x")[2] == f"| p | {format_rate(1, 2)} | {format_rate(2, 3)} | 120 |"
+
+
+def test_stall_dagger_harvests_training_seeds_and_retrains_bit_identically(tmp_path):
+    pytest.importorskip("sb3_contrib")
+    import torch
+    from sb3_contrib import MaskablePPO
+
+    from train.curriculum import HELD_OUT_SEED_BASE, TRAIN_SEED_LOW
+    from train.policy import load_model
+    from train.stall_dagger import main
+
+    init = str(Path(__file__).parents[1] / "results/dagger_ft/seed2/model.zip")
+    argv = ["--init", init, "--harvest-robots", "6", "--harvest-obstacles", "1", "--harvest-layouts", "2",
+            "--harvest-max-steps", "30", "--rounds", "1", "--timesteps", "300", "--episode-steps", "30",
+            "--slots", "2"]  # fmt: skip
+    records = [main([*argv, "--out", str(tmp_path / name)]) for name in ("a", "b")]
+    seeds = [int(h["scenario"].rsplit("seed=", 1)[1]) for h in records[0]["harvest"]["layouts"]]
+    assert all(TRAIN_SEED_LOW <= s < HELD_OUT_SEED_BASE for s in seeds)  # never an evaluated layout
+    assert records[0]["harvest"]["stalls"] == 2  # no team of 6 parks in 30 steps
+    paths = (tmp_path / "a/model.zip", tmp_path / "b/model.zip", init)
+    weights = [load_model(p, MaskablePPO).policy.state_dict() for p in paths]
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+    assert any(not torch.equal(weights[0][k], weights[2][k]) for k in weights[0])  # the round moved the policy
