@@ -126,28 +126,30 @@ def test_report_counts_robots_blockers_labels_and_recovery_of_hand_built_records
     def robot(i, state, blocker, masked):
         return {"robot": i, "state": state, "blocker": blocker, "arc_masked": masked}
 
-    def labels(i, allowed, taught, p):
-        return {"robot": i, "states": 300, "arc_allowed": allowed, "expert_arc_allowed": taught, "policy_arc": 0,
-                "policy_p_arc_at_expert_arc": p, "policy_p_arc_max": p}  # fmt: skip
+    def labels(i, allowed, arcs, taught, p):
+        return {"robot": i, "states": 300, "arc_allowed": allowed, "expert_arc": arcs, "expert_arc_allowed": taught,
+                "policy_arc": 0, "policy_p_arc_at_expert_arc": p, "policy_p_arc_max": p}  # fmt: skip
 
     records = {
         "p": [
             {"reproduced": True,
              "unparked": [robot(1, "frozen", "parked robot", True), robot(4, "moving", "nothing", False)],
-             "labels": {"x": [labels(1, 100, 10, 0.02), labels(4, 300, 0, None)]},
+             "labels": {"x": [labels(1, 100, 25, 10, 0.02), labels(4, 300, 0, 0, None)]},
              "recovery": {"x": {"success": True, "steps": 120, "stalled_parked": 2}}},
             {"reproduced": False, "unparked": [robot(0, "frozen", "obstacle", False)],
-             "labels": {"x": [labels(0, 200, 30, 0.06)]},
+             "labels": {"x": [labels(0, 200, 50, 30, 0.06)]},
              "recovery": {"x": {"success": False, "steps": 1500, "stalled_parked": 0}}},
         ]
     }  # fmt: skip
     row = robot_table(records)[2]
     assert row.startswith(f"| p | 1 / 2 | 3 (1-2) | {format_rate(2, 3)} | 1 / 0 / 1 / 0 | 0 / 0 / 0 / 1 |")
     assert row.endswith(f"| {format_rate(1, 2)} |")
-    # Frozen robots only (1 and 0): 600 states, 300 allowed, 40 taught; P(arc) weighted by the taught states.
+    # Frozen robots only (1 and 0): 600 states, 300 allowed, 75 arcs of which 35 masked, 40 allowed; P(arc)
+    # weighted by the allowed arcs.
     cells = label_table(records, "x")[2].split(" | ")
-    assert cells[1:7] == ["2", "600", format_rate(300, 600), format_rate(40, 600), format_rate(2, 2), "0"]
-    assert float(cells[7]) == pytest.approx((10 * 0.02 + 30 * 0.06) / 40, abs=1e-4)
+    assert cells[1:5] == ["2", "600", format_rate(300, 600), format_rate(75, 600)]
+    assert cells[5:8] == [format_rate(35, 75), format_rate(2, 2), "0"]
+    assert float(cells[8]) == pytest.approx((10 * 0.02 + 30 * 0.06) / 40, abs=1e-4)
     assert recovery_table(records, "x")[2] == f"| p | {format_rate(1, 2)} | {format_rate(2, 3)} | 120 |"
 
 
@@ -172,3 +174,20 @@ def test_stall_dagger_harvests_training_seeds_and_retrains_bit_identically(tmp_p
     weights = [load_model(p, MaskablePPO).policy.state_dict() for p in paths]
     assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
     assert any(not torch.equal(weights[0][k], weights[2][k]) for k in weights[0])  # the round moved the policy
+
+
+def test_masked_expert_is_the_plain_closed_loop_where_no_mask_binds():
+    from swarm_env.evaluation.registry import make_controller
+    from swarm_env.evaluation.runner import run_episode
+    from train.stalls_masked import masked_episode
+
+    scenario = load_scenario("random:N=3,obstacles=0,seed=5")
+    masked = masked_episode("distributed", scenario, 400)
+    plain = run_episode(make_controller("distributed", scenario), scenario, 0, max_steps=400)
+    assert masked["replaced"] == 0 and masked["success"] and plain.record["success"]
+    assert masked["steps"] == plain.record["steps"]  # the same closed loop, step for step
+    at_goals = stalled_scenario(scenario, np.column_stack([scenario.goals, np.zeros(3)]))
+    assert masked_episode("distributed", at_goals, 10) == {
+        "expert": "distributed", "success": True, "steps": 0, "parked": [True] * 3, "collided": False,
+        "replaced": 0, "yielded": 0,
+    }  # fmt: skip

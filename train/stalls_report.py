@@ -54,10 +54,10 @@ def robot_table(records: dict[str, list[dict[str, Any]]]) -> list[str]:
 def label_table(records: dict[str, list[dict[str, Any]]], expert: str) -> list[str]:
     """Per policy, over the frozen robots' last-window states: the arc allowed, the expert's arc, the policy's."""
     rows = [
-        f"| policy | frozen robots | window states | arc allowed | {expert} arcs (allowed) | frozen robots "
-        f"{expert} arcs at least once | policy's argmax arc | policy's mean P(arc) where {expert} arcs | "
-        f"its largest P(arc) where allowed (median over robots) |",
-        "|" + "---|" * 8,
+        f"| policy | frozen robots | window states | arc allowed | {expert} arcs | of them where the masks forbid "
+        f"it | frozen robots {expert} arcs (allowed) at least once | policy's argmax arc | policy's mean P(arc) "
+        f"where {expert} arcs (allowed) | its largest P(arc) where allowed (median over robots) |",
+        "|" + "---|" * 10,
     ]
     for policy, recs in records.items():
         entries = []
@@ -69,12 +69,13 @@ def label_table(records: dict[str, list[dict[str, Any]]], expert: str) -> list[s
         states = sum(e["states"] for e in entries)
         allowed = sum(e["arc_allowed"] for e in entries)
         taught = sum(e["expert_arc_allowed"] for e in entries)
+        arcs = sum(e["expert_arc"] for e in entries)
         taught_entries = [e for e in entries if e["expert_arc_allowed"]]
         weighted = sum(e["policy_p_arc_at_expert_arc"] * e["expert_arc_allowed"] for e in taught_entries)
         peaks = [e["policy_p_arc_max"] for e in entries if e["policy_p_arc_max"] is not None]
         rows.append(
             f"| {policy} | {len(entries)} | {states} | {format_rate(allowed, states)} | "
-            f"{format_rate(taught, states)} | "
+            f"{format_rate(arcs, states)} | {format_rate(arcs - taught, arcs)} | "
             f"{format_rate(sum(e['expert_arc_allowed'] > 0 for e in entries), len(entries))} | "
             f"{sum(e['policy_arc'] for e in entries)} | "
             f"{weighted / taught if taught else float('nan'):.4f} | "
@@ -98,6 +99,25 @@ def recovery_table(records: dict[str, list[dict[str, Any]]], expert: str) -> lis
             f"| {policy} | {format_rate(sum(run['success'] for run, _ in runs), len(runs))} | "
             f"{format_rate(sum(run['stalled_parked'] for run, _ in runs), sum(n for _, n in runs))} | "
             f"{int(np.median(steps)) if steps else '—'} |"
+        )
+    return rows
+
+
+def masked_table(lines: dict[str, list[dict[str, Any]]], expert: str) -> list[str]:
+    """Per source: the expert under the masks (:mod:`train.stalls_masked`) parks? Its yielding and replaced motions."""
+    rows = [
+        f"| start | {expert} under the masks parks the whole team | stalled robots it parks | parked robots it moves "
+        "off their goal (episodes) | motions the masks replaced (median per episode) |",
+        "|---|---|---|---|---|",
+    ]
+    for source, runs in lines.items():
+        stalled = [r for r in runs if r["start"] == "stall"]
+        total = sum(r["stalled"] for r in stalled)
+        parked = format_rate(sum(r["stalled_parked"] for r in stalled), total) if stalled else "—"
+        rows.append(
+            f"| {source} | {format_rate(sum(r['success'] for r in runs), len(runs))} | {parked} | "
+            f"{format_rate(sum(r['yielded'] > 0 for r in runs), len(runs))} | "
+            f"{int(np.median([r['replaced'] for r in runs]))} |"
         )
     return rows
 
@@ -145,6 +165,9 @@ def report(directory: Path, groups: dict[str, list[tuple[str, Path, str]]]) -> s
         experts = sorted({e for recs in records.values() for rec in recs for e in rec["recovery"]})
         for expert in experts:
             parts += [*label_table(records, expert), "", *recovery_table(records, expert), ""]
+        masked = {f.name.split(".")[1]: read_records(f) for f in sorted(directory.glob(f"masked/{prefix}.*.jsonl"))}
+        if masked:
+            parts += [*masked_table(masked, "distributed"), ""]
     for title, rows in groups.items():
         loaded = []
         for name, path, controller in rows:
