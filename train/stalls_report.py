@@ -26,6 +26,8 @@ SETS = {
     "team12": "N = 12, `random:N=12,obstacles=2,seed=2000000000..2000000019`",
     "heldout": "N = 3, held-out failures of `random:N=3,obstacles=2,seed=1000000000..1000000099`",
 }
+#: Team size and episodes of each set (one episode per layout).
+SIZES = {"team24": (24, 20), "team12": (12, 20), "heldout": (3, 100)}
 
 
 def robot_table(records: dict[str, list[dict[str, Any]]]) -> list[str]:
@@ -47,6 +49,27 @@ def robot_table(records: dict[str, list[dict[str, Any]]]) -> list[str]:
             + " | "
             + " / ".join(str(by[1][b]) for b in BLOCKERS)
             + f" | {format_rate(sum(r['arc_masked'] for r in frozen), len(frozen))} |"
+        )
+    return rows
+
+
+def stall_rate_table(records: dict[str, list[dict[str, Any]]], n_robots: int, episodes: int) -> list[str]:
+    """Per policy: the share of robot-episodes left unparked, and the success it predicts if robots stalled alone.
+
+    If each robot stalled independently with probability ``p``, a team would park with probability
+    ``(1 - p) ** N``: set beside the observed success, it says whether the failures at large ``N`` are
+    the same per-robot stall, met more often.
+    """
+    rows = [
+        "| policy | robots left unparked / robot-episodes | predicted success (1 - p)^N | observed success |",
+        "|---|---|---|---|",
+    ]
+    for policy, recs in records.items():
+        stalled = sum(len(rec["unparked"]) for rec in recs)
+        p = stalled / (n_robots * episodes)
+        rows.append(
+            f"| {policy} | {format_rate(stalled, n_robots * episodes)} | {100 * (1 - p) ** n_robots:.0f} % | "
+            f"{format_rate(episodes - len(recs), episodes)} |"
         )
     return rows
 
@@ -157,11 +180,12 @@ def report(directory: Path, groups: dict[str, list[tuple[str, Path, str]]]) -> s
     """
     parts = ["# Stalls of the learned policies, and DAgger from stalled states", ""]
     for prefix, title in SETS.items():
-        files = sorted(directory.glob(f"{prefix}.*.jsonl"))
+        # The committed policies' stalls, then those of the stall-DAgger runs (``DIR/after``).
+        files = sorted(directory.glob(f"{prefix}.*.jsonl")) + sorted(directory.glob(f"after/{prefix}.*.jsonl"))
         if not files:
             continue
         records = {f.name.split(".")[1]: read_records(f) for f in files}
-        parts += [f"## {title}", "", *robot_table(records), ""]
+        parts += [f"## {title}", "", *robot_table(records), "", *stall_rate_table(records, *SIZES[prefix]), ""]
         experts = sorted({e for recs in records.values() for rec in recs for e in rec["recovery"]})
         for expert in experts:
             parts += [*label_table(records, expert), "", *recovery_table(records, expert), ""]
