@@ -191,3 +191,21 @@ def test_masked_expert_is_the_plain_closed_loop_where_no_mask_binds():
         "expert": "distributed", "success": True, "steps": 0, "parked": [True] * 3, "collided": False,
         "replaced": 0, "yielded": 0,
     }  # fmt: skip
+
+
+def test_probe_scores_and_nearest_neighbour_on_hand_made_labels():
+    from train.dagger import Labels
+    from train.stalls_probe import allowed_arc_rows, nearest_labels, scores
+
+    expert = np.array([1, 1, 0, 0, 1])
+    predicted = np.array([1, 0, 1, 0, 0])
+    assert scores(predicted, expert) == {
+        "states": 5, "expert_arcs": 3, "predicted_arcs": 2, "both": 1, "recall": 0.3333, "precision": 0.5,
+    }  # fmt: skip
+    assert scores(np.zeros(2, int), np.zeros(2, int))["recall"] is None
+    masks = np.array([[1, 1], [1, 0], [1, 1]], dtype=bool)
+    labels = Labels(np.array([[0.0], [1.0], [2.0]], np.float32), masks, np.array([1, 0, 0]))
+    kept = allowed_arc_rows(labels)
+    assert kept.observations[:, 0].tolist() == [0.0, 2.0] and kept.motions.tolist() == [1, 0]
+    test = Labels(np.array([[0.4], [1.4], [5.0]], np.float32), np.ones((3, 2), bool), np.zeros(3, np.int64))
+    assert nearest_labels(kept, test, chunk=2).tolist() == [1, 0, 0]  # 0.4 -> 0.0; 1.4 -> 2.0; 5.0 -> 2.0
