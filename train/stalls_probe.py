@@ -3,8 +3,8 @@
 At a stall the expert arcs at a few of the headings a spinning robot passes and spins at the
 others (:mod:`train.stalls`). Two sets of stalled team states are harvested from disjoint draws of
 generated training layouts (:func:`train.stall_dagger.harvest`); from each, the warm-start policy
-keeps driving (as in a late DAgger round) while the expert labels every robot's state
-(:func:`train.dagger.collect`). Then, on the second set's labels where the mask allows the arc:
+keeps driving (as in a late DAgger round) while the expert labels the stalled robots' states
+(:func:`stalled_labels`). Then, on the second set's labels where the mask allows the arc:
 
 - the **policy** itself: how often its argmax arcs where the expert does (recall) and how often
   the expert arcs where it does (precision);
@@ -28,10 +28,37 @@ from typing import Any
 
 import numpy as np
 
-from train.curriculum import Curriculum
-from train.dagger import Labels, collect
-from train.stall_dagger import StallStarts, harvest
+from train.dagger import Labels
+from train.stall_dagger import harvest
 from train.stalls import ARC
+
+
+def stalled_labels(stalls: Sequence[Any], learner: Any, expert: str, steps: int) -> Labels:
+    """The expert's labels of the robots unparked at each stall, the learner driving the team for ``steps``.
+
+    Only the stalled robots' rows are kept (the parked ones spin, the others are not stalled):
+    these are the states the stall tables of :mod:`train.stalls` are about.
+    """
+    from swarm_env.batched import BatchedParking
+    from swarm_env.evaluation.registry import make_controller
+
+    parts = []
+    for scenario in stalls:
+        sim = BatchedParking(scenario, 1, autoreset=False, action_mask=True, max_steps=steps)
+        obs, infos = sim.reset(seed=0)
+        controller = make_controller(expert, sim.scenario)
+        controller.reset()
+        controller.seed(0)
+        stalled = ~np.asarray(infos["parked"][0], dtype=bool)
+        for _ in range(steps):
+            masks = infos["action_mask"][0].astype(bool)
+            plan = controller.act(sim.poses[0])
+            labels = np.array([plan[a] for a in controller.agents], dtype=np.int64)
+            parts.append(Labels(obs[0][stalled], masks[stalled], labels[stalled]))
+            obs, _, terminated, truncated, infos = sim.step(learner.act(obs[0], masks)[None])
+            if terminated[0] or truncated[0]:
+                break
+    return Labels.concatenate(parts)
 
 
 def allowed_arc_rows(labels: Labels) -> Labels:
@@ -100,7 +127,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--init", required=True, help="the MaskablePPO model.zip whose stalls are probed")
     parser.add_argument("--expert", default="distributed")
     parser.add_argument("--layouts", type=int, default=12, help="harvested layouts per set")
-    parser.add_argument("--robot-steps", type=int, default=60_000, help="labelled robot-steps per set")
+    parser.add_argument("--steps", type=int, default=300, help="steps the learner drives from each stall")
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", required=True)
@@ -113,9 +140,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     for k, name in enumerate(("fit", "test")):
         rng = np.random.default_rng([args.seed, k])  # disjoint draws of training layouts
         stalls, layouts = harvest(model, 24, 4, args.layouts, 1000, rng)
-        source = StallStarts(tuple(stalls), 1.0, Curriculum())
-        rollouts = collect(source, learner, args.expert, args.robot_steps, 0.0, rng, 8, 300)
-        sets.append(allowed_arc_rows(rollouts.labels))
+        sets.append(allowed_arc_rows(stalled_labels(stalls, learner, args.expert, args.steps)))
         record[name] = {"stalls": len(stalls), "layouts": [h["scenario"] for h in layouts]}
     fit, test = sets
     record["policy"] = scores(learner.act(test.observations, test.masks), test.motions)
