@@ -44,12 +44,12 @@ from swarm_env.masks import ActionMasker
 from swarm_env.scenario import SAFE_MOTION, Scenario, load_scenario
 from swarm_env.validation import check_int, check_number
 
-#: Steps over which a robot must not move to count as frozen (the lead's look used 300).
+#: Steps over which a robot must not move to count as frozen: about 18 turns of spinning in place.
 WINDOW = 300
 #: Largest displacement (m) over the window of a frozen robot: spinning moves it by 0 without disturbance.
 STILL = 1e-3
 #: Extra clearance (m) around the straight path within which a robot or obstacle holds it: about
-#: the arc motion's turning radius (|v / omega| = 0.30 m for the seed's robot).
+#: the arc motion's turning radius (``|v / omega|`` = 0.30 m for the seed's robot).
 MARGIN = 0.3
 #: The motion that moves the robot (the seed's two motions: 0 spins, 1 arcs).
 ARC = 1 - SAFE_MOTION
