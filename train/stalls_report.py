@@ -101,8 +101,8 @@ def label_table(records: dict[str, list[dict[str, Any]]], expert: str) -> list[s
             f"{format_rate(arcs, states)} | {format_rate(arcs - taught, arcs)} | "
             f"{format_rate(sum(e['expert_arc_allowed'] > 0 for e in entries), len(entries))} | "
             f"{sum(e['policy_arc'] for e in entries)} | "
-            f"{weighted / taught if taught else float('nan'):.4f} | "
-            f"{float(np.median(peaks)) if peaks else float('nan'):.4f} |"
+            f"{f'{weighted / taught:.4f}' if taught else '—'} | "
+            f"{f'{float(np.median(peaks)):.4f}' if peaks else '—'} |"
         )
     return rows
 
