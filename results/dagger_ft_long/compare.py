@@ -103,34 +103,43 @@ def target_met(kind: str | None, ok: int, collided: int, n: int, ref: tuple[int,
     return "no (differs)" if rates_differ(ok, n, ref[0], ref[2]) else "yes"
 
 
+#: Sampled draws on the held-out layouts: file suffix -> ``--sample-seed``.
+DRAWS = {"": 0, "_draw1": 1}
+
+
 def sampled_rows() -> list[str]:
-    """The held-out layouts with sampled motions (``--sample-seed 0``) beside each run's most probable motion."""
+    """The held-out layouts with sampled motions (each ``--sample-seed``) beside each run's most probable motion."""
     ref = counts(read(ROOT / CONDITIONS["heldout"]["reference"][0], "nominal"))
     rows = [
         "",
-        "## 100 held-out layouts, motions sampled (`--no-deterministic --sample-seed 0`, one draw per layout)",
+        "## 100 held-out layouts, motions sampled (`--no-deterministic --sample-seed K`, one draw per layout and K)",
         "",
         "Paired split: the layouts the sampled row parks and the most probable motion does not (+), the reverse (-).",
         "",
-        "| seed | most probable | sampled | sampled collisions | paired split | differs from nominal | target met |",
-        "|---|---|---|---|---|---|---|",
+        "| seed | sample seed | most probable | sampled | sampled collisions | paired split | differs from nominal "
+        "| target met |",
+        "|---|---|---|---|---|---|---|---|",
     ]
-    scores = []
-    for s in SEEDS:
-        drawn = read(HERE / f"sampled/seed{s}_heldout.jsonl.gz")
-        if not drawn:
-            continue
-        mode = read(HERE / CONDITIONS["heldout"]["long"].format(s=s))
-        (ok, collided, n), (ok0, _, n0) = counts(drawn), counts(mode)
-        scores.append(ok / n)
-        differs = "yes" if rates_differ(ok, n, ref[0], ref[2]) else "no"
-        rows.append(
-            f"| {s} | {format_rate(ok0, n0)} | {format_rate(ok, n)} | {format_rate(collided, n)} "
-            f"| {mcnemar(drawn, mode)} | {differs} | {target_met('reference', ok, collided, n, ref)} |"
-        )
-    if len(scores) == len(SEEDS):
-        iqm = "{:.3f} [{:.3f}, {:.3f}]".format(*iqm_interval(np.array(scores)[:, None]))
-        rows += ["", f"IQM of the sampled rows across the three seeds: {iqm}."]
+    iqms = []
+    for suffix, sample_seed in DRAWS.items():
+        scores = []
+        for s in SEEDS:
+            drawn = read(HERE / f"sampled/seed{s}_heldout{suffix}.jsonl.gz")
+            if not drawn:
+                continue
+            mode = read(HERE / CONDITIONS["heldout"]["long"].format(s=s))
+            (ok, collided, n), (ok0, _, n0) = counts(drawn), counts(mode)
+            scores.append(ok / n)
+            differs = "yes" if rates_differ(ok, n, ref[0], ref[2]) else "no"
+            rows.append(
+                f"| {s} | {sample_seed} | {format_rate(ok0, n0)} | {format_rate(ok, n)} | {format_rate(collided, n)} "
+                f"| {mcnemar(drawn, mode)} | {differs} | {target_met('reference', ok, collided, n, ref)} |"
+            )
+        if len(scores) == len(SEEDS):
+            iqm = "{:.3f} [{:.3f}, {:.3f}]".format(*iqm_interval(np.array(scores)[:, None]))
+            iqms.append(f"sample seed {sample_seed}: {iqm}")
+    if iqms:
+        rows += ["", f"IQM of the sampled rows across the three seeds: {'; '.join(iqms)}."]
     return rows
 
 
