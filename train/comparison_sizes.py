@@ -199,6 +199,11 @@ def rows(measured: dict[tuple[str, str], str] | None = None) -> list[Row]:
         folder = f"results/dagger_ft/seed{seed}"
         out.append(Row(f"DAgger + MaskablePPO seed{seed}", f"maskable-ppo:{folder}/model.zip", "learned",
                        group="DAgger + MaskablePPO", run=folder, stored=_runs(folder), tag="dagger_ft"))  # fmt: skip
+    for seed in range(3):
+        folder = f"results/dagger_ft_long/seed{seed}"
+        teams = _stored({f"team{n}": f"results/dagger_ft_long/teams/seed{seed}_N{n}.jsonl.gz" for n in (12, 24)}, False)
+        out.append(Row(f"DAgger + MaskablePPO 1.8 M seed{seed}", f"maskable-ppo:{folder}/model.zip", "learned",
+                       group="DAgger + MaskablePPO 1.8 M", run=folder, stored={**_runs(folder), **teams}))  # fmt: skip
     curriculum = "results/teams/curriculum/seed0"
     out += [
         Row("DAgger team-size curriculum (one seed)", f"maskable-ppo:{curriculum}/model.zip", "learned",
