@@ -53,7 +53,6 @@ class PPOSettings:
         model: path of the ``model.zip`` written by ``swarm-train`` (``"<memory>"`` for a
             model passed as an object during training).
         deterministic: take the most probable motion (``False``: sample from the policy).
-        sample_seed: with ``deterministic = False``, the seed of the episodes' own generators.
     """
 
     model: str
