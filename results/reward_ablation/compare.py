@@ -8,7 +8,8 @@ against the reference, whether the two IQM intervals are apart (the verdict the 
 three runs per arm a percentile bootstrap is narrow, so only intervals that do not overlap count),
 the difference of the IQMs with a bootstrap 95 % interval (each arm's runs resampled on their own,
 as the stratified bootstrap does within a condition), and the seeds whose runs differ from the
-reference's run of the same seed (``rates_differ``, two-sided 5 %). Run from the repository root::
+reference's run of the same seed (``rates_differ``, two-sided 5 %); and each run's median of the
+episodes' smallest clearance, what clearance shaping acts on. Run from the repository root::
 
     python results/reward_ablation/compare.py OUT.md --title TITLE \\
         --arm NAME=RUN,RUN,RUN --arm NAME=RUN,RUN,RUN ...
@@ -39,6 +40,13 @@ def counts(run: Path, condition: str) -> tuple[int, int, int]:
     return sum(line["success"] for line in lines), sum(line["collisions"] > 0 for line in lines), len(lines)
 
 
+def median_clearance_cm(run: Path, condition: str) -> float:
+    """Median over the run's episodes of the episode's smallest clearance (robot or obstacle), in cm."""
+    lines = run_cells(run, [condition])[condition]
+    smallest = [min(line["min_robot_clearance"], line["min_obstacle_clearance"]) for line in lines]
+    return 100.0 * float(np.median(smallest))
+
+
 def iqm_difference(arm: np.ndarray, reference: np.ndarray, reps: int = BOOTSTRAP_REPS) -> list[float]:
     """``[difference, lo, hi]``: IQM of ``arm``'s run scores minus the reference's, percentile bootstrap 95 %."""
     rng = np.random.default_rng(BOOTSTRAP_SEED)
@@ -63,8 +71,8 @@ def table(arms: dict[str, list[Path]], condition: str) -> list[str]:
         "",
         "| setting | success per run (seed: rate [Wilson 95 %]) | collided episodes, all runs | IQM of success [95 %] "
         "| IQM intervals apart | IQM minus the reference's [bootstrap 95 %] | runs differing from the reference's run "
-        "of the same seed |",
-        "|---|---|---|---|---|---|---|",
+        "of the same seed | median smallest clearance per episode (cm), per run |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     ref_scores = np.array([ok / n for ok, _, n in ref_counts.values()])
     ref_iqm = iqm_interval(ref_scores[:, None])
@@ -90,7 +98,9 @@ def table(arms: dict[str, list[Path]], condition: str) -> list[str]:
         rows.append(
             f"| {name} | "
             + "; ".join(per_run)
-            + f" | {format_rate(collided, episodes)} | {iqm} | {apart} | {diff} | {seeds} |"
+            + f" | {format_rate(collided, episodes)} | {iqm} | {apart} | {diff} | {seeds} | "
+            + ", ".join(f"{median_clearance_cm(run, condition):.1f}" for run in runs)
+            + " |"
         )
     return rows + [""]
 
