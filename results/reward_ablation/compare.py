@@ -67,7 +67,7 @@ def table(arms: dict[str, list[Path]], condition: str) -> list[str]:
     ref_name, ref_runs = next(iter(arms.items()))
     ref_counts = {seed_of(run): counts(run, condition) for run in ref_runs}
     rows = [
-        f"### {CONDITIONS[condition].text}",
+        f"## {CONDITIONS[condition].text}",
         "",
         "| setting | success per run (seed: rate [Wilson 95 %]) | collided episodes, all runs | IQM of success [95 %] "
         "| IQM intervals apart | IQM minus the reference's [bootstrap 95 %] | runs differing from the reference's run "
