@@ -40,7 +40,8 @@ def test_the_flags_parse_into_the_settings():
     settings = TrainSettings(**vars(args))
     assert settings.task_overrides() == {
         "collision": "continue", "n_neighbors": 6, "n_obstacles_observed": 5, "progress_weight": 2.0,
-        "park_bonus": 1.0, "time_penalty": 0.5, "collision_penalty": 0.0,
+        "park_bonus": 1.0, "time_penalty": 0.5, "collision_penalty": 0.0, "clearance_weight": 0.0,
+        "clearance_margin": 0.1,
     }  # fmt: skip
     with pytest.raises(SystemExit):
         build_parser().parse_args(["--out", "x", "--collision", "explode"])
