@@ -291,6 +291,33 @@ def validate(model: BaseAlgorithm, scenarios: list[Scenario], max_steps: int | N
     return {"success_rate": float(summary["success_rate"]), "collision_rate": float(summary["collision_rate"])}
 
 
+def fit_round(learner: Learner, parts: list[Labels], rollouts: Rollouts, r: int, beta: float, begin: float) -> dict:
+    """Fit ``learner`` to every label so far (``parts`` gains the round's) and return the round's record.
+
+    The record: the round's counts, the learner's agreement with the new labels before the fit, the
+    fit's losses and the wall time since ``begin`` (:func:`time.perf_counter`).
+    """
+    fresh = agreement(learner, rollouts.labels) if len(rollouts.labels.motions) else float("nan")
+    parts.append(rollouts.labels)
+    fitted = learner.fit(Labels.concatenate(parts))
+    return {
+        "round": r,
+        "beta": beta,
+        "robot_steps": rollouts.robot_steps,
+        "expert_calls": rollouts.expert_calls,
+        "expert_s": round(rollouts.expert_seconds, 1),
+        "episodes": rollouts.episodes,
+        "parked": rollouts.parked,
+        "collided": rollouts.collided,
+        "labels": int(len(rollouts.labels.motions)),
+        "labels_outside_mask": rollouts.outside_mask,
+        "labels_forced": rollouts.forced,
+        "agreement_before_fit": round(fresh, 4),
+        **{f"fit_{k}": round(v, 4) for k, v in fitted.items()},
+        "wall_s": round(time.perf_counter() - begin, 1),
+    }
+
+
 def curriculum_of(args: TrainSettings) -> Curriculum:
     """The curriculum of ``swarm-train``'s ``--curriculum-*`` flags, ``--scenario`` mixed in."""
     return Curriculum(
@@ -340,25 +367,7 @@ def train_dagger(args: TrainSettings) -> dict[str, Any]:
             curriculum, learner if r else None, args.expert, per_round, beta, rng, args.n_envs,
             args.train_max_steps, fixed, args.task_overrides(),
         )  # fmt: skip
-        fresh = agreement(learner, rollouts.labels) if len(rollouts.labels.motions) else float("nan")
-        parts.append(rollouts.labels)
-        fitted = learner.fit(Labels.concatenate(parts))
-        entry = {
-            "round": r,
-            "beta": beta,
-            "robot_steps": rollouts.robot_steps,
-            "expert_calls": rollouts.expert_calls,
-            "expert_s": round(rollouts.expert_seconds, 1),
-            "episodes": rollouts.episodes,
-            "parked": rollouts.parked,
-            "collided": rollouts.collided,
-            "labels": int(len(rollouts.labels.motions)),
-            "labels_outside_mask": rollouts.outside_mask,
-            "labels_forced": rollouts.forced,
-            "agreement_before_fit": round(fresh, 4),
-            **{f"fit_{k}": round(v, 4) for k, v in fitted.items()},
-            "wall_s": round(time.perf_counter() - begin, 1),
-        }
+        entry = fit_round(learner, parts, rollouts, r, beta, begin)
         if held:
             entry.update({f"validation_{k}": v for k, v in validate(model, held, args.eval_max_steps).items()})
         history.append(entry)

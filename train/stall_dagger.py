@@ -41,7 +41,7 @@ from swarm_env.evaluation.runner import run_episode
 from swarm_env.scenario import Scenario, default_arena_size, random_scenario
 from swarm_env.validation import check_int, check_number
 from train.curriculum import HELD_OUT_SEED_BASE, TRAIN_SEED_LOW, Curriculum
-from train.dagger import Labels, PolicyLearner, agreement, collect
+from train.dagger import Labels, PolicyLearner, collect, fit_round
 from train.stalls import stalled_scenario
 
 
@@ -171,23 +171,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         begin = time.perf_counter()
         beta = args.beta**r
         rollouts = collect(source, learner, args.expert, per_round, beta, rng, args.slots, args.episode_steps)
-        fresh = agreement(learner, rollouts.labels) if len(rollouts.labels.motions) else float("nan")
-        parts.append(rollouts.labels)
-        fitted = learner.fit(Labels.concatenate(parts))
-        entry = {
-            "round": r,
-            "beta": beta,
-            "robot_steps": rollouts.robot_steps,
-            "expert_calls": rollouts.expert_calls,
-            "episodes": rollouts.episodes,
-            "parked": rollouts.parked,
-            "collided": rollouts.collided,
-            "labels": int(len(rollouts.labels.motions)),
-            "arc_labels": int((rollouts.labels.motions != 0).sum()),
-            "agreement_before_fit": round(fresh, 4),
-            **{f"fit_{k}": round(v, 4) for k, v in fitted.items()},
-            "wall_s": round(time.perf_counter() - begin, 1),
-        }
+        entry = fit_round(learner, parts, rollouts, r, beta, begin)
+        entry["arc_labels"] = int((rollouts.labels.motions != 0).sum())
         history.append(entry)
         print(f"stall_dagger: round {r}: {json.dumps(entry)}", flush=True)
     model.save(out / "model.zip")
