@@ -103,7 +103,7 @@ def test_swarm_eval_runs_the_trained_policy(trained, tmp_path):
     assert result.returncode == 0, result.stderr
     payload = json.loads(out.read_text())
     assert payload["schema"] == "swarm-eval/1" and payload["controller"] == "ppo"
-    assert payload["settings"] == {"model": str(model), "deterministic": True}
+    assert payload["settings"] == {"model": str(model), "deterministic": True, "sample_seed": None}
     assert len(payload["episodes"]) == 2
     for episode in payload["episodes"]:
         assert episode["steps"] <= 50 and episode["fallbacks"] == 0
