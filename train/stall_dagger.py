@@ -38,9 +38,9 @@ from typing import Any
 import numpy as np
 
 from swarm_env.evaluation.runner import run_episode
-from swarm_env.scenario import Scenario, default_arena_size, random_scenario
+from swarm_env.scenario import Scenario
 from swarm_env.validation import check_int, check_number
-from train.curriculum import HELD_OUT_SEED_BASE, TRAIN_SEED_LOW, Curriculum
+from train.curriculum import Curriculum
 from train.dagger import Labels, PolicyLearner, collect, fit_round
 from train.stalls import stalled_scenario
 
@@ -87,13 +87,12 @@ def harvest(
     """
     from train.policy import MaskablePPOController
 
+    # The curriculum's own layouts at one team size and obstacle count (a one-value range draws nothing).
+    source = Curriculum(robots=(robots,), min_obstacles=obstacles, max_obstacles=obstacles, mix_in_probability=0.0)
     stalls, records = [], []
     for _ in range(layouts):
-        arena = round(default_arena_size(robots) * float(rng.uniform(0.9, 1.25)), 2)
-        seed = int(rng.integers(TRAIN_SEED_LOW, HELD_OUT_SEED_BASE))
-        name = f"random:N={robots},obstacles={obstacles},arena={arena:g},seed={seed}"
-        scenario = random_scenario(n_robots=robots, n_obstacles=obstacles, seed=seed, arena_size=arena)
-        scenario = scenario.with_overrides(name=name)
+        scenario = source.layout(rng)
+        name = scenario.name
         episode = run_episode(MaskablePPOController(scenario, model=model), scenario, 0, max_steps=max_steps)
         distance = np.asarray(episode.record["final_distance"])
         unparked = int((distance > scenario.goal_tolerance).sum())

@@ -16,8 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.evaluation.stats import format_rate, rates_differ
+from swarm_env.evaluation.stats import format_rate
 from swarm_env.evaluation.sweep import read_lines
+from train.comparison_tables import verdict
 from train.stalls import BLOCKERS, read_records
 
 #: The layout sets, in the tables' order: file prefix -> title.
@@ -162,11 +163,7 @@ def comparison_table(rows: Sequence[tuple[str, list[dict[str, Any]]]], reference
         verdicts = []
         for ref in references:
             rk, rn, _ = outcome(table[ref])
-            if ref == name:
-                verdicts.append("—")
-            else:
-                side = "higher" if k / n > rk / rn else "lower"
-                verdicts.append(f"{side}, differs" if rates_differ(k, n, rk, rn) else "no difference")
+            verdicts.append("—" if ref == name else verdict(k, n, rk, rn, "higher", "lower"))
         out.append(f"| {name} | {format_rate(k, n)} | {format_rate(c, n)} | " + " | ".join(verdicts) + " |")
     return out
 
