@@ -18,7 +18,7 @@ import numpy as np
 
 from swarm_env.evaluation.stats import format_rate
 from swarm_env.evaluation.sweep import read_lines
-from train.comparison_tables import verdict
+from train.comparison_tables import summary, verdict
 from train.stalls import BLOCKERS, read_records
 
 #: The layout sets, in the tables' order: file prefix -> title.
@@ -146,25 +146,21 @@ def masked_table(lines: dict[str, list[dict[str, Any]]], expert: str) -> list[st
     return rows
 
 
-def outcome(lines: list[dict[str, Any]]) -> tuple[int, int, int]:
-    """Successes, episodes and episodes with a collision."""
-    return sum(bool(ln["success"]) for ln in lines), len(lines), sum(ln["collisions"] > 0 for ln in lines)
-
-
 def comparison_table(rows: Sequence[tuple[str, list[dict[str, Any]]]], references: Sequence[str]) -> list[str]:
     """Success and collisions of each row, and whether its success differs from each reference row's."""
-    table = dict(rows)
+    cells = {name: summary(lines) for name, lines in rows}
     out = [
         "| policy | success | episodes with a collision | " + " | ".join(f"vs {r}" for r in references) + " |",
         "|" + "---|" * (3 + len(references)),
     ]
-    for name, lines in rows:
-        k, n, c = outcome(lines)
-        verdicts = []
-        for ref in references:
-            rk, rn, _ = outcome(table[ref])
-            verdicts.append("—" if ref == name else verdict(k, n, rk, rn, "higher", "lower"))
-        out.append(f"| {name} | {format_rate(k, n)} | {format_rate(c, n)} | " + " | ".join(verdicts) + " |")
+    for name, cell in cells.items():
+        k, n = cell["success"], cell["n"]
+        verdicts = [
+            "—" if ref == name else verdict(k, n, cells[ref]["success"], cells[ref]["n"], "higher", "lower")
+            for ref in references
+        ]
+        collided = format_rate(cell["collided"], n)
+        out.append(f"| {name} | {format_rate(k, n)} | {collided} | " + " | ".join(verdicts) + " |")
     return out
 
 
